@@ -1,0 +1,166 @@
+"""
+Dynamics of a robot along a fixed path (Shiller 1994, eq. 7).
+
+Along q(s), with ' = d/ds, sd = ds/dt and sdd = d^2s/dt^2, the joint torques are
+
+    tau(s) = m(s) sdd + b(s) sd^2 + g(s)
+
+    m(s) = RNEA(q, 0, q') - g(s)      (M(q) q')
+    b(s) = RNEA(q, q', q'') - g(s)    (M(q) q'' + C(q, q') q')
+    g(s) = RNEA(q, 0, 0)
+
+:func:`compute_path_dynamics` tabulates m, b, g on a grid with every waypoint on
+it, and fits one cubic spline per waypoint segment (the path is a cubic
+polynomial there, so m, b, g are smooth inside a segment; their s-derivatives
+may jump at waypoints, which these splines keep). The splines give m, b, g and
+their s-derivatives anywhere, for the shooting integrator and for evaluating
+costs; their coefficients are plain arrays so compiled code can use them.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+
+@dataclass
+class PathDynamics:
+    """
+    Path dynamics of one path and model, on a grid.
+
+    s: (N+1,) grid [path units]; q, dq, ddq: (N+1, n) q, q', q'' on the grid;
+    m, b, g: (N+1, n); tau_lo, tau_hi: (n,) torque bounds [N m]; v_max: (n,) joint
+    velocity limits or None; coef: (N, 4, 3n) spline coefficients of [m, b, g] in
+    ascending powers of (s - s_k) on interval k; breaks: the interior waypoints'
+    s, where the splines' derivatives may jump.
+    """
+
+    s: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    m: np.ndarray
+    b: np.ndarray
+    g: np.ndarray
+    tau_lo: np.ndarray
+    tau_hi: np.ndarray
+    v_max: np.ndarray
+    coef: np.ndarray
+    breaks: np.ndarray
+
+    @property
+    def n(self):
+        return self.m.shape[1]
+
+    @property
+    def length(self):
+        return float(self.s[-1])
+
+    def interval(self, s):
+        """Index k of the grid interval [s_k, s_k+1] holding each s."""
+        return np.clip(np.searchsorted(self.s, s, side='right') - 1, 0, len(self.s) - 2)
+
+    def evaluate(self, s, derivative=False):
+        """
+        Spline values of m, b, g at s (array (K,)): three arrays (K, n).
+
+        With derivative=True also their s-derivatives (six arrays).
+        """
+        s = np.asarray(s, dtype=float)
+        k = self.interval(s)
+        d = (s - self.s[k])[:, None]
+        c = self.coef[k]
+        val = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
+        n = self.n
+        out = [val[:, :n], val[:, n:2 * n], val[:, 2 * n:]]
+        if derivative:
+            der = c[:, 1] + d * (2 * c[:, 2] + 3 * d * c[:, 3])
+            out += [der[:, :n], der[:, n:2 * n], der[:, 2 * n:]]
+        return out
+
+    def x_max_velocity(self):
+        """Bound on sd^2 from the joint velocity limits, on the grid (N+1,); inf if none."""
+        if self.v_max is None:
+            return np.full(len(self.s), np.inf)
+        with np.errstate(divide='ignore'):
+            r = (self.v_max[None, :] / np.abs(self.dq)) ** 2
+        return r.min(axis=1)
+
+    def u_bounds(self, m, b, g, x):
+        """Bounds (u_lo, u_hi) on sdd from the torque limits at sd^2 = x; arrays (K,)."""
+        rest = b * x[:, None] + g
+        with np.errstate(divide='ignore', invalid='ignore'):
+            r_hi = (self.tau_hi - rest) / m
+            r_lo = (self.tau_lo - rest) / m
+        pos = m > 0
+        upper = np.where(pos, r_hi, r_lo)
+        lower = np.where(pos, r_lo, r_hi)
+        zero = m == 0
+        upper[zero] = np.inf
+        lower[zero] = -np.inf
+        return lower.max(axis=1), upper.min(axis=1)
+
+    def max_velocity_curve(self, iterations=60):
+        """
+        The maximum velocity curve sd_max(s) on the grid (N+1,).
+
+        The largest sd at which some sdd keeps every torque within its limits (and,
+        with velocity limits, every joint speed), found by bisection on sd^2.
+        """
+        cap = np.minimum(self.x_max_velocity(), 1e12)
+        hi = np.minimum(1.0, cap)
+        for _ in range(13):  # grow the bracket tenfold until inadmissible or capped
+            grow = self._admissible(hi) & (hi < cap)
+            if not grow.any():
+                break
+            hi[grow] = np.minimum(10 * hi[grow], cap[grow])
+        lo = np.where(self._admissible(hi), hi, 0.0)
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            good = self._admissible(mid)
+            lo = np.where(good, mid, lo)
+            hi = np.where(good, hi, mid)
+        return np.sqrt(lo)
+
+    def _admissible(self, x):
+        lo, hi = self.u_bounds(self.m, self.b, self.g, x)
+        rest_ok = np.ones(len(x), dtype=bool)
+        zero = self.m == 0
+        if zero.any():
+            tau = self.b * x[:, None] + self.g
+            inside = (tau >= self.tau_lo) & (tau <= self.tau_hi)
+            rest_ok = np.all(inside | ~zero, axis=1)
+        return (lo <= hi) & rest_ok
+
+
+def compute_path_dynamics(model, path, s_grid, velocity_limits=True):
+    """
+    Tabulate m, b, g of ``model`` along ``path`` on ``s_grid`` (every knot on it).
+
+    model: a :class:`te_planner.model.RobotModel`; path: a
+    :class:`te_planner.path.JointPath`; s_grid: (N+1,) increasing from 0 to
+    path.length.
+    """
+    s = np.asarray(s_grid, dtype=float)
+    q, dq, ddq = path(s), path(s, 1), path(s, 2)
+    zero = np.zeros(model.n)
+    g = np.array([model.rnea(q[k], zero, zero) for k in range(len(s))])
+    m = np.array([model.rnea(q[k], zero, dq[k]) for k in range(len(s))]) - g
+    b = np.array([model.rnea(q[k], dq[k], ddq[k]) for k in range(len(s))]) - g
+    coef = _segment_splines(s, path.knots, np.hstack([m, b, g]))
+    return PathDynamics(s=s, q=q, dq=dq, ddq=ddq, m=m, b=b, g=g,
+                        tau_lo=-model.torque_limits.copy(), tau_hi=model.torque_limits.copy(),
+                        v_max=model.velocity_limits.copy() if velocity_limits else None,
+                        coef=coef, breaks=path.knots[1:-1].copy())
+
+
+def _segment_splines(s, knots, values):
+    """Coefficients (N, 4, cols), ascending powers, of one cubic spline per knot segment."""
+    coef = np.empty((len(s) - 1, 4, values.shape[1]))
+    idx = np.searchsorted(s, knots)
+    if not np.allclose(s[idx], knots, rtol=0, atol=1e-12 * max(1.0, knots[-1])):
+        raise ValueError('every knot of the path must be a grid point')
+    for k0, k1 in zip(idx[:-1], idx[1:]):
+        spl = CubicSpline(s[k0:k1 + 1], values[k0:k1 + 1], bc_type='not-a-knot')
+        coef[k0:k1] = np.transpose(spl.c[::-1], (1, 0, 2))
+    return coef

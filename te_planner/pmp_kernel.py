@@ -1,0 +1,335 @@
+"""
+Compiled inner loop of the PMP shooting method (numba).
+
+State y = (s, sd, lam1, lam2, E) with time as the independent variable:
+
+    s'    = sd
+    sd'   = u
+    lam1' = -dH/ds
+    lam2' = -dH/dsd
+    E'    = tau^T tau
+
+    H = 1 + eps2 |tau|^2 + lam1 sd + lam2 u (+ bound multipliers),
+    tau = m(s) u + b(s) sd^2 + g(s).
+
+The control is the minimiser of H clipped to the torque bounds
+[u_lo(s, sd), u_hi(s, sd)]; on a bound arc u = u_bound(s, sd) and the costate
+equations take the total derivative of H with u_bound substituted (this is
+what the multiplier terms add). m, b, g come from the per-segment cubic splines
+of :class:`te_planner.path_dynamics.PathDynamics` (coef (N, 4, 3n)).
+
+Everything here is called from :mod:`te_planner.pmp`; nothing here allocates
+per step.
+"""
+
+import numpy as np
+from numba import njit
+
+# arc codes
+INTERIOR = 0
+UPPER = 1
+LOWER = -1
+INADMISSIBLE = 9
+
+# shot status codes
+STOPPED = 0        # sd came back to 0 at s_end <= s_f
+PASSED_END = 1     # reached s_f with sd_end > 0
+ABOVE_MVC = 2      # left the admissible region (no control satisfies the torque limits)
+OUT_OF_STEPS = 3   # still moving after max_steps
+BAD_START = 4      # the optimal control at rest does not move forward
+
+
+@njit(cache=True)
+def locate(grid, s, k, kmax):
+    """Interval index of s on grid (at most kmax), searching from the hint k."""
+    last = min(grid.shape[0] - 2, kmax)
+    if s <= grid[0]:
+        return 0
+    if s >= grid[last + 1]:
+        return last
+    while k < last and s >= grid[k + 1]:
+        k += 1
+    while k > 0 and s < grid[k]:
+        k -= 1
+    return k
+
+
+@njit(cache=True)
+def control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der, tau):
+    """
+    Optimal control at (s, sd, lam2); fills val/der ([m, b, g] and s-derivatives), tau.
+
+    Returns (u, arc, j, k): arc INTERIOR/UPPER/LOWER/INADMISSIBLE, j the joint
+    whose limit bounds u (-1 when interior), k the interval index. kmax caps the
+    interval, so that a step ending on a waypoint uses the polynomial before it.
+    """
+    n = tau_lo.shape[0]
+    k = locate(grid, s, k, kmax)
+    d = s - grid[k]
+    for c in range(3 * n):
+        c0 = coef[k, 0, c]
+        c1 = coef[k, 1, c]
+        c2 = coef[k, 2, c]
+        c3 = coef[k, 3, c]
+        val[c] = c0 + d * (c1 + d * (c2 + d * c3))
+        der[c] = c1 + d * (2.0 * c2 + 3.0 * d * c3)
+    x = sd * sd
+    mm = 0.0
+    mr = 0.0
+    mscale = 0.0
+    for i in range(n):
+        mm += val[i] * val[i]
+        mr += val[i] * (val[n + i] * x + val[2 * n + i])
+        mscale = max(mscale, abs(val[i]))
+    u_int = -(lam2 + 2.0 * eps2 * mr) / (2.0 * eps2 * mm)
+    lo = -np.inf
+    hi = np.inf
+    j_lo = -1
+    j_hi = -1
+    tiny = 1e-12 * mscale
+    for i in range(n):
+        mi = val[i]
+        if abs(mi) <= tiny:
+            continue  # zero-inertia point: this joint bounds sd, not sdd
+        rest = val[n + i] * x + val[2 * n + i]
+        r_hi = (tau_hi[i] - rest) / mi
+        r_lo = (tau_lo[i] - rest) / mi
+        if mi < 0.0:
+            r_hi, r_lo = r_lo, r_hi
+        if r_hi < hi:
+            hi = r_hi
+            j_hi = i
+        if r_lo > lo:
+            lo = r_lo
+            j_lo = i
+    if lo > hi:
+        u = 0.5 * (lo + hi)
+        arc = INADMISSIBLE
+        j = -1
+    elif u_int > hi:
+        u = hi
+        arc = UPPER
+        j = j_hi
+    elif u_int < lo:
+        u = lo
+        arc = LOWER
+        j = j_lo
+    else:
+        u = u_int
+        arc = INTERIOR
+        j = -1
+    for i in range(n):
+        tau[i] = val[i] * u + val[n + i] * x + val[2 * n + i]
+    return u, arc, j, k
+
+
+@njit(cache=True)
+def rhs(grid, coef, tau_lo, tau_hi, eps2, y, k, kmax, val, der, tau, dy):
+    """Fills dy = dy/dt at y; returns (u, arc, H, k)."""
+    n = tau_lo.shape[0]
+    s = y[0]
+    sd = y[1]
+    lam1 = y[2]
+    lam2 = y[3]
+    u, arc, j, k = control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der,
+                           tau)
+    x = sd * sd
+    dL_ds = 0.0
+    dL_dsd = 0.0
+    dL_du = 0.0
+    tt = 0.0
+    for i in range(n):
+        ti = tau[i]
+        tt += ti * ti
+        dL_ds += ti * (der[i] * u + der[n + i] * x + der[2 * n + i])
+        dL_dsd += ti * 2.0 * val[n + i] * sd
+        dL_du += ti * val[i]
+    dL_ds *= 2.0 * eps2
+    dL_dsd *= 2.0 * eps2
+    dL_du *= 2.0 * eps2
+    if arc == UPPER or arc == LOWER:
+        # u = (tau_lim_j - b_j sd^2 - g_j) / m_j: chain rule through the bound
+        mj = val[j]
+        dub_ds = -(der[n + j] * x + der[2 * n + j] + u * der[j]) / mj
+        dub_dsd = -2.0 * val[n + j] * sd / mj
+        w = dL_du + lam2
+        dL_ds += w * dub_ds
+        dL_dsd += w * dub_dsd
+    dy[0] = sd
+    dy[1] = u
+    dy[2] = -dL_ds
+    dy[3] = -dL_dsd - lam1
+    dy[4] = tt
+    H = 1.0 + eps2 * tt + lam1 * sd + lam2 * u
+    return u, arc, H, k
+
+
+@njit(cache=True)
+def _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, k, kmax, val, der, tau, k1, k2, k3, k4, tmp,
+         out):
+    """One RK4 step of length h from y (k1 = f(y) given); result in out."""
+    m = y.shape[0]
+    for i in range(m):
+        tmp[i] = y[i] + 0.5 * h * k1[i]
+    _, _, _, k = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k2)
+    for i in range(m):
+        tmp[i] = y[i] + 0.5 * h * k2[i]
+    _, _, _, k = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k3)
+    for i in range(m):
+        tmp[i] = y[i] + h * k3[i]
+    _, _, _, k = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k4)
+    for i in range(m):
+        out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return k
+
+
+@njit(cache=True)
+def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max_steps,
+          record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
+    """
+    Integrate from rest at s = 0 with costates (lam1_0, lam2_0).
+
+    breaks: increasing s values inside (0, s_f) where the path dynamics are only
+    C0 in s (the waypoints); a step that would cross one is cut there, so RK4
+    keeps its order.
+
+    Stops when sd returns to 0, when s reaches s_f, when the state leaves the
+    admissible region, or after max_steps steps of dt. With record, fills the
+    rec_* arrays (length >= max_steps + 2) at every node, the end point last.
+
+    Returns (status, n_nodes, t_end, s_end, sd_end, u_end, E, max|H|).
+    """
+    n = tau_lo.shape[0]
+    val = np.empty(3 * n)
+    der = np.empty(3 * n)
+    tau = np.empty(n)
+    y = np.zeros(5)
+    y[2] = lam1_0
+    y[3] = lam2_0
+    k1 = np.empty(5)
+    k2 = np.empty(5)
+    k3 = np.empty(5)
+    k4 = np.empty(5)
+    tmp = np.empty(5)
+    yn = np.empty(5)
+    ye = np.empty(5)
+    kk = 0
+    KMAX = grid.shape[0] - 2
+    t = 0.0
+    u, arc, H, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+    hmax = abs(H)
+    nodes = 0
+    if record:
+        _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
+    nodes += 1
+    if u <= 0.0 or arc == INADMISSIBLE:
+        return BAD_START, nodes, t, y[0], y[1], u, y[4], hmax
+    nb = 0
+    n_breaks = breaks.shape[0]
+    break_idx = np.searchsorted(grid, breaks)
+    for step in range(max_steps):
+        kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, dt, kk, KMAX, val, der, tau,
+                  k1, k2, k3, k4, tmp, yn)
+        status = -1
+        h = dt
+        if nb < n_breaks and yn[0] > breaks[nb] and yn[1] > 0.0 and yn[0] < s_f:
+            # cut the step at the waypoint: Newton on the sub-step length
+            target = breaks[nb]
+            kb = break_idx[nb] - 1  # the interval that ends on the waypoint
+            h = dt * (target - y[0]) / max(yn[0] - y[0], 1e-300)
+            for _ in range(8):
+                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, kb, val, der, tau,
+                          k1, k2, k3, k4, tmp, yn)
+                if yn[1] <= 0.0:
+                    break
+                dh = (target - yn[0]) / yn[1]
+                h += dh
+                if abs(dh) <= 1e-15 * dt:
+                    break
+            nb += 1
+            if yn[1] <= 0.0:  # stopped before the waypoint: redo the full step below
+                h = dt
+                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, dt, kk, KMAX, val, der, tau,
+                          k1, k2, k3, k4, tmp, yn)
+                nb -= 1
+        if yn[1] <= 0.0 and yn[0] <= s_f:
+            # sd crosses zero inside the step: Newton on the sub-step length
+            h = dt * y[1] / max(y[1] - yn[1], 1e-300)
+            for _ in range(8):
+                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, KMAX, val, der, tau,
+                          k1, k2, k3, k4, tmp, ye)
+                uu, _, _, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, ye, kk, KMAX, val, der, tau,
+                                   k2)
+                if uu >= 0.0:
+                    break
+                dh = -ye[1] / uu
+                h += dh
+                if abs(dh) <= 1e-15 * dt:
+                    break
+            status = STOPPED
+        elif yn[0] >= s_f:
+            # s crosses s_f inside the step
+            h = dt * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
+            for _ in range(8):
+                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, KMAX, val, der, tau,
+                          k1, k2, k3, k4, tmp, ye)
+                if ye[1] <= 0.0:
+                    break
+                dh = (s_f - ye[0]) / ye[1]
+                h += dh
+                if abs(dh) <= 1e-15 * dt:
+                    break
+            status = PASSED_END
+        if status >= 0:
+            if status == PASSED_END and ye[1] <= 0.0:
+                status = STOPPED
+            t += h
+            for i in range(5):
+                y[i] = ye[i]
+            if status == STOPPED:
+                y[1] = 0.0
+            u, arc, H, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+            hmax = max(hmax, abs(H))
+            if record:
+                _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
+            nodes += 1
+            return status, nodes, t, y[0], y[1], u, y[4], hmax
+        t += h
+        for i in range(5):
+            y[i] = yn[i]
+        u, arc, H, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+        if record:
+            _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
+        nodes += 1
+        if arc == INADMISSIBLE:
+            return ABOVE_MVC, nodes, t, y[0], y[1], u, y[4], hmax
+        hmax = max(hmax, abs(H))
+    return OUT_OF_STEPS, nodes, t, y[0], y[1], u, y[4], hmax
+
+
+@njit(cache=True)
+def _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, i, t, y, dy, u, arc, H):
+    rec_t[i] = t
+    for c in range(5):
+        rec_y[i, c] = y[c]
+        rec_dy[i, c] = dy[c]
+    rec_u[i] = u
+    rec_arc[i] = arc
+    rec_H[i] = H
+
+
+@njit(cache=True)
+def control_many(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2):
+    """The optimal control law at K states: arrays (K,) in, u (K,) and arc (K,) out."""
+    n = tau_lo.shape[0]
+    val = np.empty(3 * n)
+    der = np.empty(3 * n)
+    tau = np.empty(n)
+    K = s.shape[0]
+    u = np.empty(K)
+    arc = np.empty(K, dtype=np.int64)
+    k = 0
+    for i in range(K):
+        u[i], arc[i], _, k = control(grid, coef, tau_lo, tau_hi, eps2, s[i], sd[i], lam2[i], k,
+                                     grid.shape[0], val, der, tau)
+    return u, arc

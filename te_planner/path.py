@@ -49,11 +49,25 @@ class JointPath:
         """
         A grid of about n_intervals intervals on [0, length] with every knot on it.
 
-        Each waypoint segment is split uniformly into a number of intervals
-        proportional to its length (at least min_per_segment).
+        Points are spaced as s = L (1 - cos(pi xi)) / 2 for uniform xi, so they
+        cluster at both ends, where a motion from or to rest has sd ~ sqrt(s) and
+        s ~ t^2: the intervals there are then about uniform in time. Every knot is
+        added, points closer than a third of the local spacing to a knot are
+        dropped, and each waypoint segment gets at least min_per_segment intervals.
         """
-        seg = np.diff(self.knots)
-        counts = np.maximum(min_per_segment, np.round(n_intervals * seg / self.length)).astype(int)
-        parts = [np.linspace(self.knots[k], self.knots[k + 1], counts[k] + 1)[:-1]
-                 for k in range(len(seg))]
-        return np.concatenate(parts + [[self.length]])
+        L = self.length
+        xi = np.linspace(0.0, 1.0, max(int(n_intervals), 2) + 1)
+        base = 0.5 * L * (1.0 - np.cos(np.pi * xi))
+        spacing = np.gradient(base)
+        keep = np.ones(len(base), dtype=bool)
+        for kn in self.knots[1:-1]:
+            keep &= np.abs(base - kn) > spacing / 3.0
+        pts = [base[keep]]
+        for k in range(len(self.knots) - 1):
+            a, b = self.knots[k], self.knots[k + 1]
+            inside = np.count_nonzero((pts[0] > a) & (pts[0] < b))
+            if inside + 1 < min_per_segment:
+                pts.append(np.linspace(a, b, min_per_segment + 1))
+        grid = np.unique(np.concatenate(pts + [self.knots]))
+        grid[0], grid[-1] = 0.0, L
+        return grid

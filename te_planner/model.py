@@ -104,8 +104,8 @@ class RobotModel:
 
     def __init__(self, pin_model, *, joint_names=None, hold_positions=None, gravity=True,
                  torque_limits=None, velocity_limits=None, tip_frame=None):
-        self._model = pin_model
-        self._data = pin_model.createData()
+        self._model = pin.Model(pin_model)  # a copy: gravity is set per instance
+        self._data = self._model.createData()
         if not gravity:
             self._model.gravity.linear = np.zeros(3)
         self.gravity = bool(gravity)
@@ -142,6 +142,7 @@ class RobotModel:
                                             pin_model.velocityLimit[self._iv])
 
         hold = dict(hold_positions or {})
+        self._hold_request = hold
         for name in hold:
             if name not in by_name:
                 raise ModelError(f'hold_positions names {name!r}, which is not a movable joint')
@@ -211,6 +212,19 @@ class RobotModel:
         """Shiller's Table 1 two-link arm (horizontal plane, no gravity torque)."""
         kwargs.setdefault('tip_frame', BUILTIN_TIP_FRAME)
         return cls.from_urdf(BUILTIN_URDF, **kwargs)
+
+    def subset(self, joint_names):
+        """The same robot planning only ``joint_names`` (limits carried over)."""
+        index = {name: i for i, name in enumerate(self.joint_names)}
+        for name in joint_names:
+            if name not in index:
+                raise ModelError(f'joint {name!r} is not a planned joint of the model '
+                                 f'(its joints: {", ".join(self.joint_names)})')
+        keep = [i for i, name in enumerate(self.joint_names) if name in set(joint_names)]
+        return RobotModel(self._model, joint_names=[self.joint_names[i] for i in keep],
+                          hold_positions=self._hold_request, gravity=self.gravity,
+                          torque_limits=self.torque_limits[keep],
+                          velocity_limits=self.velocity_limits[keep], tip_frame=self.tip_frame)
 
     # ---------------------------------------------------------------- dynamics
     @property

@@ -249,3 +249,17 @@ def _free_time_guess(pd, eps2):
     """Duration of the unconstrained optimum of one joint with the path's mean inertia."""
     mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
     return (36.0 * eps2 * mbar ** 2 * pd.length ** 2) ** 0.25
+
+
+def warm_up():
+    """Compile (or load from numba's cache) the integrator on a one-joint problem."""
+    from .path_dynamics import PathDynamics
+    s = np.linspace(0.0, 1.0, 5)
+    coef = np.zeros((4, 4, 3))
+    coef[:, 0, 0] = 1.0  # m = 1, b = g = 0
+    ones = np.ones((5, 1))
+    pd = PathDynamics(s=s, q=s[:, None], dq=ones, ddq=0 * ones, m=ones, b=0 * ones,
+                      g=0 * ones, tau_lo=np.array([-1e3]), tau_hi=np.array([1e3]), v_max=None,
+                      coef=coef, breaks=np.array([0.5]))
+    sol = solve_pmp(pd, 0.5, 1.0, n_steps=200)
+    sol.motion.state(sol.motion.t[:3])

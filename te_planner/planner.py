@@ -1,0 +1,291 @@
+"""
+One planning request, from waypoints to a sampled trajectory (no ROS here).
+
+:class:`Planner` validates a request (every error names the field, the joint
+and the value), builds the path and its dynamics, computes the TOPP-RA
+time-optimal motion (always: it is the baseline reported with every answer and
+the time scale of the shooting), then the motion of the method asked for:
+
+- ``toppra``: the time-optimal motion (also whenever eps = 0);
+- ``pmp``: Pontryagin shooting (:mod:`te_planner.pmp`); if it fails, or its
+  motion breaks a joint velocity limit (a state constraint the shooting does not
+  handle), the answer comes from ``direct`` and says so;
+- ``direct``: the convex transcription (:mod:`te_planner.direct`).
+
+It returns a :class:`PlanResult`; infeasible or invalid requests are results
+with success = False, never exceptions.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .baseline import solve_time_optimal
+from .direct import DirectFailure, solve_direct
+from .model import ModelError
+from .path import JointPath
+from .path_dynamics import compute_path_dynamics
+from .pmp import PlanningTimeout, PmpFailure, solve_pmp
+from .sampling import sample_trajectory
+
+METHODS = ('pmp', 'direct', 'toppra')
+
+
+class PlanningError(ValueError):
+    """A request that cannot be planned; the message says which field and value."""
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """
+    Settings of one request (a snapshot of the node's parameters).
+
+    epsilon: default eps (>= 0); method: default method; grid_points: intervals of
+    the path grid (TOPP-RA, direct, and the path-dynamics splines of pmp);
+    pmp_steps: RK4 steps over the motion; sample_period [s] of the output;
+    max_waypoints: cap on the waypoints of one request; planning_timeout [s]
+    (0: none); tolerance: relative tolerance for limits and end residuals.
+    """
+
+    epsilon: float = 0.1
+    method: str = 'pmp'
+    grid_points: int = 1000
+    pmp_steps: int = 2000
+    sample_period: float = 0.01
+    max_waypoints: int = 1000
+    planning_timeout: float = 10.0
+    tolerance: float = 1e-6
+
+
+@dataclass
+class PlanResult:
+    """Outcome of one request; units as in the service definition."""
+
+    success: bool
+    message: str
+    method: str = ''
+    epsilon: float = 0.0
+    motion_time: float = 0.0
+    energy: float = 0.0
+    cost: float = 0.0
+    time_optimal_time: float = 0.0
+    planning_time: float = 0.0
+    joint_names: list = field(default_factory=list)
+    trajectory: object = None          # SampledTrajectory
+    motion: object = None              # GridMotion or ShotMotion
+    time_optimal_motion: object = None
+    path: object = None
+    path_dynamics: object = None
+    diagnostics: dict = field(default_factory=dict)
+
+
+def _fmt(x):
+    return f'{x:.6g}'
+
+
+class Planner:
+    """
+    Plans along waypoint paths for one robot.
+
+    model: the :class:`te_planner.model.RobotModel` of all plannable joints (a
+    request may name a subset; the others are held at the model's
+    hold_positions).
+    """
+
+    def __init__(self, model):
+        self.model = model
+        self._subsets = {}
+
+    # ---------------------------------------------------------------- requests
+    def plan(self, joint_names, waypoints, epsilon=-1.0, method='',
+             settings=PlannerSettings()):
+        """
+        Plan one request.
+
+        joint_names: names of the joints the waypoints list, in any order;
+        waypoints: (K, len(joint_names)) positions; epsilon < 0 or method '' take the
+        settings' defaults.
+        """
+        start = time.monotonic()
+        try:
+            result = self._plan(joint_names, waypoints, epsilon, method, settings, start)
+        except (PlanningError, ModelError) as exc:
+            result = PlanResult(success=False, message=str(exc))
+        result.planning_time = time.monotonic() - start
+        return result
+
+    def _model_for(self, names):
+        key = tuple(sorted(names))
+        if key not in self._subsets:
+            if set(names) == set(self.model.joint_names):
+                self._subsets[key] = self.model
+            else:
+                self._subsets[key] = self.model.subset(names)
+        return self._subsets[key]
+
+    def _validate(self, joint_names, waypoints, epsilon, method, settings):
+        eps = float(epsilon)
+        if math.isnan(eps) or math.isinf(eps):
+            raise PlanningError(f'epsilon is {eps}: it must be finite (negative: use the '
+                                f'node default {settings.epsilon})')
+        if eps < 0:
+            eps = settings.epsilon
+        method = method or settings.method
+        if method not in METHODS:
+            raise PlanningError(f'method {method!r} is unknown: use one of {", ".join(METHODS)} '
+                                '(or empty for the node default)')
+        names = list(joint_names)
+        if not names:
+            raise PlanningError('path.joint_names is empty: name the joints the waypoints move')
+        for i, name in enumerate(names):
+            if name not in self.model.joint_names:
+                raise PlanningError(
+                    f'path.joint_names[{i}] {name!r} is not a joint of the model '
+                    f'(its joints: {", ".join(self.model.joint_names)})')
+            if names.index(name) != i:
+                raise PlanningError(f'path.joint_names[{i}] {name!r} is listed twice '
+                                    f'(first at index {names.index(name)})')
+        if len(waypoints) < 2:
+            raise PlanningError(f'path.points has {len(waypoints)} point(s): a path needs at '
+                                'least 2 waypoints')
+        if len(waypoints) > settings.max_waypoints:
+            raise PlanningError(f'path.points has {len(waypoints)} points: at most '
+                                f'{settings.max_waypoints} are accepted (max_waypoints)')
+        rows = []
+        for k, w in enumerate(waypoints):
+            w = np.asarray(w, dtype=float).ravel()
+            if w.shape != (len(names),):
+                raise PlanningError(f'path.points[{k}].positions has {w.size} values for '
+                                    f'{len(names)} joint_names')
+            for i, v in enumerate(w):
+                if not math.isfinite(v):
+                    raise PlanningError(f'path.points[{k}].positions[{i}] (joint {names[i]!r}) '
+                                        f'is {v}: positions must be finite')
+            rows.append(w)
+        model = self._model_for(names)
+        order = [names.index(n) for n in model.joint_names]
+        W = np.array(rows)[:, order]
+        for k, w in enumerate(W):
+            for i, v in enumerate(w):
+                lo, hi = model.position_lower[i], model.position_upper[i]
+                if not lo <= v <= hi:
+                    raise PlanningError(
+                        f'path.points[{k}].positions[{names.index(model.joint_names[i])}] '
+                        f'(joint {model.joint_names[i]!r}) = {_fmt(v)} is outside the joint '
+                        f'limits [{_fmt(lo)}, {_fmt(hi)}]')
+        # consecutive duplicates are dropped (a pause is not a path); all equal is an error
+        keep = [0] + [k for k in range(1, len(W)) if np.any(W[k] != W[k - 1])]
+        if len(keep) < 2:
+            raise PlanningError('all waypoints in path.points are equal: there is no motion '
+                                'to plan')
+        return model, W[keep], eps, method, len(W) - len(keep), [int(k) for k in keep]
+
+    def _plan(self, joint_names, waypoints, epsilon, method, settings, start):
+        model, W, eps, method, dropped, kept = self._validate(joint_names, waypoints, epsilon,
+                                                              method, settings)
+        deadline = start + settings.planning_timeout if settings.planning_timeout > 0 else None
+        path = JointPath(W)
+        pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
+        self._check_feasible(model, path, pd, kept)
+        topp = solve_time_optimal(path, pd)
+        if topp is None:
+            raise PlanningError('no motion along this path respects the torque and velocity '
+                                'limits (TOPP-RA: not controllable)')
+        diag = {'dropped_duplicate_waypoints': dropped, 'grid_intervals': len(pd.s) - 1}
+        notes = []
+        if dropped:
+            notes.append(f'dropped {dropped} repeated waypoint(s)')
+        used = method
+        if eps == 0.0 or method == 'toppra':
+            used, motion = 'toppra', topp
+            if method != 'toppra':
+                notes.append('eps = 0: time-optimal (TOPP-RA)')
+        elif method == 'pmp':
+            motion, used = self._pmp(model, pd, eps, topp, settings, deadline, diag, notes)
+        else:
+            motion = self._direct(pd, eps, diag)
+        energy = motion.energy(pd)
+        traj = sample_trajectory(model, path, motion, settings.sample_period)
+        diag['max_torque_ratio'] = float(np.max(np.abs(traj.tau) / model.torque_limits))
+        diag['max_velocity_ratio'] = float(np.max(np.abs(traj.qd) / model.velocity_limits))
+        t_f = motion.duration
+        diag['gap_to_time_optimal'] = t_f / topp.duration - 1.0
+        msg = [f'{used}: t_f = {_fmt(t_f)} s ({100 * diag["gap_to_time_optimal"]:+.2f} % vs '
+               f'time-optimal {_fmt(topp.duration)} s)']
+        if 'shooting_residual' in diag:
+            msg.append(f'shooting residual {diag["shooting_residual"]:.1e}, '
+                       f'max|H| {diag["max_abs_H"]:.1e}, {diag["shots"]} shots')
+            msg.append('arcs ' + ', '.join(f'{a} [{s0:.3f}, {s1:.3f}]'
+                                           for a, s0, s1 in diag['arcs']))
+        msg += notes
+        eps_used = 0.0 if used == 'toppra' else eps
+        return PlanResult(success=True, message='; '.join(msg), method=used, epsilon=eps_used,
+                          motion_time=t_f, energy=energy, cost=t_f + eps_used ** 2 * energy,
+                          time_optimal_time=topp.duration, joint_names=list(model.joint_names),
+                          trajectory=traj, motion=motion, time_optimal_motion=topp, path=path,
+                          path_dynamics=pd, diagnostics=diag)
+
+    # ---------------------------------------------------------------- methods
+    def _pmp(self, model, pd, eps, topp, settings, deadline, diag, notes):
+        try:
+            sol = solve_pmp(pd, eps, topp.duration, n_steps=settings.pmp_steps,
+                            deadline=deadline, tol=settings.tolerance)
+        except PlanningTimeout:
+            raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
+                                'before the PMP shooting converged') from None
+        except PmpFailure as exc:
+            notes.append(f'pmp failed ({exc}); answered by direct')
+            return self._direct(pd, eps, diag), 'direct'
+        diag.update(shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
+                    max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
+                    lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)
+        x_vel = pd.x_max_velocity()
+        if np.isfinite(x_vel).any():
+            _, sd, _ = sol.motion.state(sol.motion.t)
+            x_lim = np.interp(sol.motion.y[:, 0], pd.s, x_vel)
+            over = sd ** 2 > x_lim * (1 + settings.tolerance)
+            if over.any():
+                k = int(np.argmax(over))
+                notes.append(f'the pmp motion exceeds a joint velocity limit at s = '
+                             f'{sol.motion.y[k, 0]:.3f} (velocity limits are state '
+                             'constraints the shooting does not handle); answered by direct')
+                for key in ('shooting_residual', 'max_abs_H', 'shots', 'arcs'):
+                    diag.pop(key)
+                return self._direct(pd, eps, diag), 'direct'
+        return sol.motion, 'pmp'
+
+    @staticmethod
+    def _direct(pd, eps, diag):
+        try:
+            motion = solve_direct(pd, eps)
+        except DirectFailure as exc:
+            raise PlanningError(f'direct method: {exc}') from None
+        diag['direct_solver_status'] = motion.solver_status
+        return motion
+
+    # ------------------------------------------------------------ feasibility
+    @staticmethod
+    def _where(path, s, kept):
+        k = path.segment_of(s)
+        return f's = {s:.4g} (between waypoints {kept[k]} and {kept[k + 1]})'
+
+    def _check_feasible(self, model, path, pd, kept):
+        for i, name in enumerate(model.joint_names):
+            q = pd.q[:, i]
+            bad = (q < model.position_lower[i]) | (q > model.position_upper[i])
+            if bad.any():
+                k = int(np.argmax(bad))
+                raise PlanningError(
+                    f'the curve through the waypoints leaves the limits of joint {name!r} at '
+                    f'{self._where(path, pd.s[k], kept)}: q = {_fmt(q[k])} outside '
+                    f'[{_fmt(model.position_lower[i])}, {_fmt(model.position_upper[i])}]')
+            g = pd.g[:, i]
+            over = (g > pd.tau_hi[i]) | (g < pd.tau_lo[i])
+            if over.any():
+                k = int(np.argmax(over))
+                raise PlanningError(
+                    f'gravity alone needs {_fmt(g[k])} N m at joint {name!r} at '
+                    f'{self._where(path, pd.s[k], kept)}, beyond its torque limit '
+                    f'{_fmt(pd.tau_hi[i])} N m: the arm cannot even hold still there')

@@ -11,7 +11,7 @@ the nodes and a constant sdd a_k = (x_k+1 - x_k) / (2 h_k) on each interval:
                                                  (h_k w_k = dt_k exactly at the optimum)
                e_k v_k >= |tau_k|^2                       (h_k e_k = |tau_k|^2 dt_k)
                tau_lo <= m a_k + b x + g <= tau_hi  at both ends of interval k
-               x_k <= x_vel,k                                       (joint velocity limits)
+               c_k <= sd_vel,k                                      (joint velocity limits)
 
 with tau_k the torque at the interval's midpoint. x_0 = x_N = 0 are constants,
 not constraints (as a constraint an interior-point solver leaves x_0 at its
@@ -30,6 +30,16 @@ import cvxpy as cp
 import numpy as np
 
 from .sampling import GridMotion
+
+
+# Clarabel settings tried in turn. A smaller static regularisation than the
+# default (1e-8) was the most reliable on these problems, whose grid spacing
+# spans three orders of magnitude (the grid clusters at the ends).
+_CLARABEL_LADDER = (
+    {'static_regularization_constant': 1e-11},
+    {},
+    {'static_regularization_constant': 1e-7, 'tol_gap_rel': 1e-7, 'tol_feas': 1e-7},
+)
 
 
 class DirectFailure(RuntimeError):
@@ -67,13 +77,13 @@ def solve_direct(pd, eps):
     ]
     x_vel = pd.x_max_velocity()[1:-1]
     finite = np.isfinite(x_vel)
-    if finite.any():
-        cons.append(x_in[np.flatnonzero(finite)] <= x_vel[finite])
+    if finite.any():  # on sd = c (not on x = sd^2): smaller numbers, same optimum
+        cons.append(c_in[np.flatnonzero(finite)] <= np.sqrt(x_vel[finite]))
     s_mid = 0.5 * (s[:-1] + s[1:])
     m_mid, b_mid, g_mid = pd.evaluate(s_mid)
     x_mid = 0.5 * (X[:-1] + X[1:])
     rows = []
-    tau_scale = float(np.max(np.maximum(np.abs(pd.tau_hi), np.abs(pd.tau_lo))))
+    tau_scale = _torque_scale(pd, eps2)
     for j in range(n):
         sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))  # rows scaled to O(1)
         for sl in (slice(0, N), slice(1, N + 1)):
@@ -88,17 +98,38 @@ def solve_direct(pd, eps):
         cons.append(cp.SOC(e + v, cp.vstack(rows + [e - v]), axis=0))
         objective = objective + eps2 * tau_scale ** 2 * (h @ e)  # e in (tau / tau_scale)^2
     problem = cp.Problem(cp.Minimize(objective), cons)
-    try:
-        with warnings.catch_warnings():
-            # 'optimal_inaccurate' is kept (reported as status); its cost is evaluated
-            # independently of the solver below
-            warnings.simplefilter('ignore', UserWarning)
-            problem.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError as exc:
-        raise DirectFailure(f'the conic solver failed: {exc}') from None
-    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x_in.value is None:
-        raise DirectFailure(f'the conic solver returned status {problem.status!r}')
+    errors = []
+    for options in _CLARABEL_LADDER:
+        try:
+            with warnings.catch_warnings():
+                # 'optimal_inaccurate' is kept (and reported); the cost of the motion is
+                # evaluated independently of the solver's objective anyway
+                warnings.simplefilter('ignore', UserWarning)
+                problem.solve(solver=cp.CLARABEL, **options)
+        except cp.error.SolverError as exc:
+            errors.append(str(exc))
+            continue
+        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and x_in.value is not None:
+            break
+        errors.append(f'status {problem.status!r}')
+    else:
+        raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
     x = np.concatenate([[0.0], np.maximum(x_in.value, 0.0), [0.0]])
     motion = GridMotion(s, x)
     motion.solver_status = problem.status
     return motion
+
+
+def _torque_scale(pd, eps2):
+    """
+    A torque [N m] of the size the optimum will use, to scale the energy cones.
+
+    The peak torque of the unconstrained one-joint optimum of the path's mean
+    inertia, 6 m L / t_f^2, kept between 1e-3 and 1 times the largest limit.
+    """
+    limit = float(np.max(np.maximum(np.abs(pd.tau_hi), np.abs(pd.tau_lo))))
+    if eps2 <= 0:
+        return limit
+    mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
+    t_free = (36.0 * eps2 * mbar ** 2 * pd.length ** 2) ** 0.25
+    return float(np.clip(6.0 * mbar * pd.length / t_free ** 2, 1e-3 * limit, limit))

@@ -31,6 +31,8 @@ UPPER = 1
 LOWER = -1
 INADMISSIBLE = 9
 
+NSUB = 32          # sub-steps of a step in which the control law switches
+
 # shot status codes
 STOPPED = 0        # sd came back to 0 at s_end <= s_f
 PASSED_END = 1     # reached s_f with sd_end > 0
@@ -125,7 +127,7 @@ def control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der, ta
 
 @njit(cache=True)
 def rhs(grid, coef, tau_lo, tau_hi, eps2, y, k, kmax, val, der, tau, dy):
-    """Fills dy = dy/dt at y; returns (u, arc, H, k)."""
+    """Fills dy = dy/dt at y; returns (u, arc, H, k, j), j the joint on its limit or -1."""
     n = tau_lo.shape[0]
     s = y[0]
     sd = y[1]
@@ -161,7 +163,7 @@ def rhs(grid, coef, tau_lo, tau_hi, eps2, y, k, kmax, val, der, tau, dy):
     dy[3] = -dL_dsd - lam1
     dy[4] = tt
     H = 1.0 + eps2 * tt + lam1 * sd + lam2 * u
-    return u, arc, H, k
+    return u, arc, H, k, j
 
 
 @njit(cache=True)
@@ -171,13 +173,13 @@ def _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, k, kmax, val, der, tau, k1, k2,
     m = y.shape[0]
     for i in range(m):
         tmp[i] = y[i] + 0.5 * h * k1[i]
-    _, _, _, k = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k2)
+    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k2)
     for i in range(m):
         tmp[i] = y[i] + 0.5 * h * k2[i]
-    _, _, _, k = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k3)
+    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k3)
     for i in range(m):
         tmp[i] = y[i] + h * k3[i]
-    _, _, _, k = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k4)
+    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k4)
     for i in range(m):
         out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return k
@@ -213,10 +215,12 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
     tmp = np.empty(5)
     yn = np.empty(5)
     ye = np.empty(5)
+    ys = np.empty(5)
+    sk1 = np.empty(5)
     kk = 0
     KMAX = grid.shape[0] - 2
     t = 0.0
-    u, arc, H, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+    u, arc, H, kk, jj = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
     hmax = abs(H)
     nodes = 0
     if record:
@@ -252,13 +256,30 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
                 kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, dt, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, yn)
                 nb -= 1
+        elif yn[1] > 0.0 and yn[0] < s_f:
+            # the control law switches inside the step (interior <-> bound, or another
+            # joint's limit becomes the binding one): the right-hand side is only C0 or
+            # even C-1 there, so redo the step in NSUB sub-steps to keep the error small
+            _, arc_n, _, kk, j_n = rhs(grid, coef, tau_lo, tau_hi, eps2, yn, kk, KMAX, val, der,
+                                       tau, k2)
+            if arc_n != arc or j_n != jj:
+                hs = dt / NSUB
+                for i in range(5):
+                    ys[i] = y[i]
+                for _ in range(NSUB):
+                    _, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, ys, kk, KMAX, val,
+                                         der, tau, sk1)
+                    kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, ys, hs, kk, KMAX, val, der, tau,
+                              sk1, k2, k3, k4, tmp, yn)
+                    for i in range(5):
+                        ys[i] = yn[i]
         if yn[1] <= 0.0 and yn[0] <= s_f:
             # sd crosses zero inside the step: Newton on the sub-step length
             h = dt * y[1] / max(y[1] - yn[1], 1e-300)
             for _ in range(8):
                 kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, ye)
-                uu, _, _, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, ye, kk, KMAX, val, der, tau,
+                uu, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, ye, kk, KMAX, val, der, tau,
                                    k2)
                 if uu >= 0.0:
                     break
@@ -288,7 +309,8 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
                 y[i] = ye[i]
             if status == STOPPED:
                 y[1] = 0.0
-            u, arc, H, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+            u, arc, H, kk, jj = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau,
+                                    k1)
             hmax = max(hmax, abs(H))
             if record:
                 _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
@@ -297,7 +319,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
         t += h
         for i in range(5):
             y[i] = yn[i]
-        u, arc, H, kk = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+        u, arc, H, kk, jj = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
         if record:
             _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
         nodes += 1

@@ -1,0 +1,60 @@
+"""Shared fixtures and independent reference computations for the tests."""
+
+import numpy as np
+import pytest
+
+from te_planner.direct import solve_direct
+from te_planner.model import RobotModel
+from te_planner.path import JointPath
+from te_planner.path_dynamics import compute_path_dynamics
+
+# Paths on the built-in Table 1 arm: a bend, a straight line, an S through five waypoints.
+ARM_PATHS = {
+    'bend': [[0.0, 0.0], [1.0, 0.5], [1.5, 1.5]],
+    'line': [[-1.0, -0.5], [1.2, 1.0]],
+    's_curve': [[0.0, 0.0], [0.6, -0.4], [1.2, 0.3], [1.6, 1.2], [2.2, 1.0]],
+}
+
+ONE_JOINT_URDF = """<robot name="one_joint">
+  <link name="base"/>
+  <link name="l1"><inertial><origin xyz="0 0 0"/><mass value="1"/>
+    <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="{inertia}"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-10" upper="10" effort="1000" velocity="1000"/></joint>
+</robot>"""
+
+
+@pytest.fixture(scope='session')
+def arm():
+    return RobotModel.builtin()
+
+
+def one_joint_model(inertia):
+    """One revolute joint about a vertical axis: constant inertia, no velocity terms."""
+    return RobotModel.from_urdf(ONE_JOINT_URDF.format(inertia=inertia), gravity=False)
+
+
+def one_joint_optimum(inertia, eps2, distance=1.0):
+    """Closed form: t_f = (36 eps^2 m^2 L^2)^(1/4), J = t_f + 12 eps^2 m^2 L^2 / t_f^3."""
+    t_f = (36.0 * eps2 * inertia ** 2 * distance ** 2) ** 0.25
+    return t_f, t_f + 12.0 * eps2 * inertia ** 2 * distance ** 2 / t_f ** 3
+
+
+def direct_cost(model, path, eps2, n):
+    pd = compute_path_dynamics(model, path, path.grid(n))
+    motion = solve_direct(pd, eps2 ** 0.5)
+    return motion.duration + eps2 * motion.energy(pd)
+
+
+def direct_converged(model, waypoints, eps2, grids=(200, 400, 800)):
+    """
+    Direct costs on refined grids and their Richardson limit with the observed order.
+
+    Returns (costs, limit, order).
+    """
+    path = JointPath(waypoints)
+    J = np.array([direct_cost(model, path, eps2, n) for n in grids])
+    d1, d2 = J[0] - J[1], J[1] - J[2]
+    order = np.log2(d1 / d2) if d1 > 0 and d2 > 0 else 1.0
+    order = float(np.clip(order, 0.5, 4.0))
+    return J, J[2] - d2 / (2.0 ** order - 1.0), order

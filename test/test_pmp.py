@@ -1,0 +1,131 @@
+"""
+The PMP shooting solution checked against independent computations.
+
+- a closed-form optimum (one joint, constant inertia);
+- the direct convex solution on refined grids (Richardson limit with the observed order),
+  which no feasible motion can beat;
+- TOPP-RA as eps -> 0;
+- inverse dynamics of the returned samples, and the Hamiltonian along the solution.
+"""
+
+import numpy as np
+import pytest
+
+from te_planner.baseline import solve_time_optimal
+from te_planner.direct import solve_direct
+from te_planner.path import JointPath
+from te_planner.path_dynamics import compute_path_dynamics
+from te_planner.planner import Planner, PlannerSettings
+from te_planner.pmp import solve_pmp
+
+from conftest import ARM_PATHS, direct_converged, one_joint_model, one_joint_optimum
+
+NAMES = ['joint1', 'joint2']
+
+
+@pytest.mark.parametrize('inertia', [0.5, 2.5])
+@pytest.mark.parametrize('eps2', [1.0, 0.1, 0.01, 1e-3])
+def test_one_joint_closed_form(inertia, eps2):
+    model = one_joint_model(inertia)
+    path = JointPath([[0.0], [1.0]])
+    pd = compute_path_dynamics(model, path, path.grid(200))
+    t_ref, J_ref = one_joint_optimum(inertia, eps2)
+    sol = solve_pmp(pd, eps2 ** 0.5, t_ref=0.5)
+    J = sol.duration + eps2 * sol.energy
+    assert abs(J / J_ref - 1) < 1e-6
+    assert abs(sol.duration / t_ref - 1) < 1e-6
+    motion = solve_direct(compute_path_dynamics(model, path, path.grid(800)), eps2 ** 0.5)
+    J_direct = motion.duration + eps2 * motion.energy(pd)
+    assert 0 <= J_direct / J_ref - 1 < 1e-5
+
+
+@pytest.fixture(scope='module')
+def planner(arm):
+    return Planner(arm)
+
+
+@pytest.mark.parametrize('name', sorted(ARM_PATHS))
+@pytest.mark.parametrize('eps2', [0.1, 0.005, 0.001, 1e-4])
+def test_pmp_cost_matches_refined_direct_optimum(planner, arm, name, eps2):
+    r = planner.plan(NAMES, ARM_PATHS[name], eps2 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    costs, limit, order = direct_converged(arm, ARM_PATHS[name], eps2)
+    # no feasible motion beats the optimum: every direct grid lies above pmp
+    assert np.all(costs >= r.cost * (1 - 1e-6)), (costs, r.cost)
+    assert np.all(np.diff(costs) < 0)           # and they converge from above
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, limit, order)
+
+
+def test_some_case_has_an_active_torque_limit(planner):
+    r = planner.plan(NAMES, ARM_PATHS['bend'], 1e-2, 'pmp')
+    arcs = [a for a, _, _ in r.diagnostics['arcs']]
+    assert 'upper' in arcs and 'lower' in arcs and 'interior' in arcs
+    assert abs(r.diagnostics['max_torque_ratio'] - 1) < 1e-6
+
+
+@pytest.mark.parametrize('name', sorted(ARM_PATHS))
+@pytest.mark.parametrize('eps2', [0.005, 1e-4])
+def test_samples_respect_limits_and_inverse_dynamics(planner, arm, name, eps2):
+    settings = PlannerSettings(sample_period=0.002)
+    r = planner.plan(NAMES, ARM_PATHS[name], eps2 ** 0.5, 'pmp', settings)
+    tr = r.trajectory
+    assert np.max(np.abs(tr.tau) / arm.torque_limits) <= 1 + 1e-6
+    tau = np.array([arm.rnea(q, qd, qdd) for q, qd, qdd in zip(tr.q, tr.qd, tr.qdd)])
+    np.testing.assert_allclose(tr.tau, tau, atol=1e-9)
+    # the samples are one motion: finite differences of q and qd give back qd and qdd
+    dt = np.diff(tr.t)[:, None]
+    np.testing.assert_allclose(np.diff(tr.q, axis=0) / dt, 0.5 * (tr.qd[1:] + tr.qd[:-1]),
+                               atol=2e-3 * np.max(np.abs(tr.qd)))
+    np.testing.assert_allclose(np.diff(tr.qd, axis=0) / dt, 0.5 * (tr.qdd[1:] + tr.qdd[:-1]),
+                               atol=2e-2 * np.max(np.abs(tr.qdd)))
+    # and the path-dynamics form of the torque agrees with inverse dynamics
+    m, b, g = r.path_dynamics.evaluate(tr.s)
+    np.testing.assert_allclose(m * tr.sdd[:, None] + b * tr.sd[:, None] ** 2 + g, tr.tau,
+                               atol=1e-6 * np.max(arm.torque_limits))
+
+
+def _max_jump(tr):
+    return np.max(np.abs(np.diff(tr.tau, axis=0)) / np.max(np.abs(tr.tau), axis=0))
+
+
+def test_torque_is_continuous_and_toppra_is_not(planner, arm):
+    fine = PlannerSettings(sample_period=0.001)
+    finer = PlannerSettings(sample_period=0.0005)
+    te = planner.plan(NAMES, ARM_PATHS['bend'], 0.005 ** 0.5, 'pmp', fine)
+    te2 = planner.plan(NAMES, ARM_PATHS['bend'], 0.005 ** 0.5, 'pmp', finer)
+    to = planner.plan(NAMES, ARM_PATHS['bend'], 0.0, 'toppra', fine)
+    jump_te = np.max(np.abs(np.diff(te.trajectory.tau, axis=0)) / arm.torque_limits)
+    jump_te2 = np.max(np.abs(np.diff(te2.trajectory.tau, axis=0)) / arm.torque_limits)
+    jump_to = np.max(np.abs(np.diff(to.trajectory.tau, axis=0)) / arm.torque_limits)
+    assert jump_te < 0.02          # a small fraction of the limit per 1 ms
+    assert jump_to > 1.0           # TOPP-RA switches between limits
+    assert 0.4 < jump_te2 / jump_te < 0.6   # and the change halves with the period
+
+
+def _toppra_converged(arm, waypoints):
+    """TOPP-RA's time on refined grids, Richardson-extrapolated; and its finest motion."""
+    path = JointPath(waypoints)
+    motions = [solve_time_optimal(path, compute_path_dynamics(arm, path, path.grid(n)))
+               for n in (1000, 2000, 4000)]
+    t = [m.duration for m in motions]
+    order = np.log2((t[0] - t[1]) / (t[1] - t[2]))
+    return t[2] - (t[1] - t[2]) / (2 ** order - 1), motions[-1]
+
+
+@pytest.mark.parametrize('name', ['bend', 's_curve'])
+def test_motion_time_decreases_to_toppra(planner, arm, name):
+    t_opt, topp = _toppra_converged(arm, ARM_PATHS[name])
+    eps2s = [1.0, 0.1, 0.01, 0.005, 0.001, 1e-4, 1e-5]
+    results = [planner.plan(NAMES, ARM_PATHS[name], e ** 0.5, 'pmp') for e in eps2s]
+    assert all(r.success and r.method == 'pmp' for r in results), [r.message for r in results]
+    t = np.array([r.motion_time for r in results])
+    assert np.all(np.diff(t) < 0)
+    assert np.all(t > t_opt)
+    assert t[-1] / t_opt - 1 < 0.01
+    # the Hamiltonian stays at 0 (the problem is autonomous with free final time)
+    assert max(r.diagnostics["max_abs_H"] for r in results) < 1e-4
+    # the phase-plane curves lie below the time-optimal one (TOPP-RA on 4000 intervals,
+    # whose own first-order discretisation error is a few 1e-4 near switching points)
+    for r in results:
+        s, sd, _ = r.motion.state(r.motion.t)
+        assert np.all(sd <= np.sqrt(np.interp(s, topp.s, topp.x)) * (1 + 1e-3))

@@ -35,10 +35,14 @@ def path_msg(joint_names, waypoints):
 class PlanClient:
     """Calls /<node>/plan; owns an rclpy context of its own."""
 
+    _count = 0
+
     def __init__(self, node_name='te_planner', wait=30.0):
         self._context = rclpy.Context()
         rclpy.init(context=self._context)
-        self.node = Node('te_planner_client', context=self._context)
+        PlanClient._count += 1
+        self.node = Node(f'te_planner_client_{os.getpid()}_{PlanClient._count}',
+                         context=self._context)
         self._executor = rclpy.executors.SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self.client = self.node.create_client(PlanTrajectory, f'/{node_name}/plan')

@@ -256,14 +256,16 @@ class RobotModel:
             out[k] = self.rnea(Q[k], QD[k], QDD[k])
         return out
 
+    def mass_matrix(self, q):
+        """Joint-space inertia (n, n) [kg m^2] of the planned joints at q."""
+        M = pin.crba(self._model, self._data, self.configuration(q))
+        M = np.triu(M) + np.triu(M, 1).T
+        return M[np.ix_(self._iv, self._iv)]
+
     def forward_dynamics(self, q, qd, tau):
         """Joint accelerations (n,) under torques tau (n,); other joints held still."""
-        q_pin = self.configuration(q)
-        M = pin.crba(self._model, self._data, q_pin)
-        M = np.triu(M) + np.triu(M, 1).T
-        h = pin.rnea(self._model, self._data, q_pin, self._full(qd), np.zeros(self._model.nv))
-        iv = self._iv
-        return np.linalg.solve(M[np.ix_(iv, iv)], tau - h[iv])
+        h = self.rnea(q, qd, np.zeros(self.n))
+        return np.linalg.solve(self.mass_matrix(q), tau - h)
 
     def tip_position(self, q):
         """Cartesian position (3,) [m] of the tip frame at planned positions q."""

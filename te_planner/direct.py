@@ -24,6 +24,7 @@ clusters at the ends, see JointPath.grid), first order on bound arcs (the
 limits hold at both ends of each interval with one sdd, as in TOPP-RA).
 """
 
+import time
 import warnings
 
 import cvxpy as cp
@@ -46,12 +47,13 @@ class DirectFailure(RuntimeError):
     """The conic solver did not return an optimal solution."""
 
 
-def solve_direct(pd, eps):
+def solve_direct(pd, eps, deadline=None):
     """
     Time-energy optimal motion on the grid of ``pd`` (eps >= 0; 0 is time-optimal).
 
-    Returns a :class:`GridMotion`. Raises DirectFailure if the problem is
-    infeasible or the solver fails.
+    deadline: time.monotonic() value by which the solver must stop (its
+    time_limit). Returns a :class:`GridMotion`. Raises DirectFailure if the
+    problem is infeasible, the solver fails or runs out of time.
     """
     eps2 = float(eps) ** 2
     s = pd.s
@@ -100,6 +102,12 @@ def solve_direct(pd, eps):
     problem = cp.Problem(cp.Minimize(objective), cons)
     errors = []
     for options in _CLARABEL_LADDER:
+        if deadline is not None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                errors.append('planning_timeout reached')
+                break
+            options = dict(options, time_limit=left)
         try:
             with warnings.catch_warnings():
                 # 'optimal_inaccurate' is kept (and reported); the cost of the motion is

@@ -68,6 +68,21 @@ BUILTIN_URDF = """<?xml version="1.0"?>
 BUILTIN_TIP_FRAME = 'tool'
 
 
+def example_robot_urdf(relative_path):
+    """
+    Path of a URDF shipped by the example-robot-data wheel, e.g.
+    'panda_description/urdf/panda.urdf' or 'ur_description/urdf/ur5_robot.urdf'.
+    """
+    import os
+    import sysconfig
+    root = os.path.join(sysconfig.get_paths()['purelib'], 'cmeel.prefix', 'share',
+                        'example-robot-data', 'robots')
+    path = os.path.join(root, relative_path)
+    if not os.path.exists(path):
+        raise ModelError(f'{relative_path!r} is not in example-robot-data ({root})')
+    return path
+
+
 @dataclass(frozen=True)
 class _Joint:
     name: str

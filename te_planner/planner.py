@@ -31,6 +31,7 @@ from .pmp import PlanningTimeout, PmpFailure, solve_pmp
 from .sampling import sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
+MAX_EPSILON = 100.0
 
 
 class PlanningError(ValueError):
@@ -113,6 +114,8 @@ class Planner:
             result = self._plan(joint_names, waypoints, epsilon, method, settings, start)
         except (PlanningError, ModelError) as exc:
             result = PlanResult(success=False, message=str(exc))
+        except Exception as exc:  # a bug must not take the caller down: report it
+            result = PlanResult(success=False, message=f'internal error: {exc!r}')
         result.planning_time = time.monotonic() - start
         return result
 
@@ -127,9 +130,9 @@ class Planner:
 
     def _validate(self, joint_names, waypoints, epsilon, method, settings):
         eps = float(epsilon)
-        if math.isnan(eps) or math.isinf(eps):
-            raise PlanningError(f'epsilon is {eps}: it must be finite (negative: use the '
-                                f'node default {settings.epsilon})')
+        if math.isnan(eps) or math.isinf(eps) or eps > MAX_EPSILON:
+            raise PlanningError(f'epsilon is {eps}: it must be finite and at most {MAX_EPSILON} '
+                                f'(negative: use the node default {settings.epsilon})')
         if eps < 0:
             eps = settings.epsilon
         method = method or settings.method
@@ -140,6 +143,8 @@ class Planner:
         if not names:
             raise PlanningError('path.joint_names is empty: name the joints the waypoints move')
         for i, name in enumerate(names):
+            if not isinstance(name, str) or not name:
+                raise PlanningError(f'path.joint_names[{i}] is {name!r}: a joint name is needed')
             if name not in self.model.joint_names:
                 raise PlanningError(
                     f'path.joint_names[{i}] {name!r} is not a joint of the model '
@@ -205,7 +210,7 @@ class Planner:
         elif method == 'pmp':
             motion, used = self._pmp(model, pd, eps, topp, settings, deadline, diag, notes)
         else:
-            motion = self._direct(pd, eps, diag)
+            motion = self._direct(pd, eps, diag, deadline, settings)
         energy = motion.energy(pd)
         traj = sample_trajectory(model, path, motion, settings.sample_period)
         diag['max_torque_ratio'] = float(np.max(np.abs(traj.tau) / model.torque_limits))
@@ -237,7 +242,7 @@ class Planner:
                                 'before the PMP shooting converged') from None
         except PmpFailure as exc:
             notes.append(f'pmp failed ({exc}); answered by direct')
-            return self._direct(pd, eps, diag), 'direct'
+            return self._direct(pd, eps, diag, deadline, settings), 'direct'
         diag.update(shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)
@@ -253,14 +258,17 @@ class Planner:
                              'constraints the shooting does not handle); answered by direct')
                 for key in ('shooting_residual', 'max_abs_H', 'shots', 'arcs'):
                     diag.pop(key)
-                return self._direct(pd, eps, diag), 'direct'
+                return self._direct(pd, eps, diag, deadline, settings), 'direct'
         return sol.motion, 'pmp'
 
     @staticmethod
-    def _direct(pd, eps, diag):
+    def _direct(pd, eps, diag, deadline, settings):
         try:
-            motion = solve_direct(pd, eps)
+            motion = solve_direct(pd, eps, deadline)
         except DirectFailure as exc:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
+                                    f'in the direct method: {exc}') from None
             raise PlanningError(f'direct method: {exc}') from None
         diag['direct_solver_status'] = motion.solver_status
         return motion

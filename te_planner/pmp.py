@@ -126,8 +126,11 @@ class _Shooter:
         return out, rec
 
     def miss(self, lam1):
-        (status, _, t_end, s_end, sd_end, u_end, _, _), _ = self.run(lam1)
+        (status, _, t_end, s_end, sd_end, u_end, E, _), _ = self.run(lam1)
         s_f = self.pd.length
+        if not all(np.isfinite((t_end, s_end, sd_end, u_end, E))):
+            raise PmpFailure(f'the shot from lam1 = {lam1:.6g} produced a non-finite state '
+                             f'(status {status}, s = {s_end:.4g}, sd = {sd_end:.4g})')
         if status == K.STOPPED:
             return (s_end - s_f) / s_f
         if status == K.PASSED_END:

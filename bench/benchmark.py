@@ -1,0 +1,126 @@
+"""
+Benchmarks of te_planner, all measured in one run on this machine.
+
+1. Service round trips (the node started as a user does): median wall time of
+   toppra, pmp and direct plans for a few paths and eps^2, their costs, and the
+   ratios pmp/toppra and direct/pmp.
+2. Planning cost against the grid size (in-process Planner), N = 100 .. 2000.
+3. Convergence of the direct method with the grid against the pmp cost.
+
+Run: scripts/bench   (or .venv/bin/python bench/benchmark.py [--repeats 7])
+"""
+
+import argparse
+import os
+import random
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from te_planner.client import PlanClient, start_node, stop_node
+from te_planner.model import RobotModel, example_robot_urdf
+from te_planner.path import JointPath
+from te_planner.path_dynamics import compute_path_dynamics
+from te_planner.direct import solve_direct
+from te_planner.planner import Planner, PlannerSettings
+
+ARM_CASES = [
+    ('arm bend', ['joint1', 'joint2'], [[0.0, 0.0], [1.0, 0.5], [1.5, 1.5]]),
+    ('arm s-curve', ['joint1', 'joint2'],
+     [[0.0, 0.0], [0.6, -0.4], [1.2, 0.3], [1.6, 1.2], [2.2, 1.0]]),
+]
+
+
+def _median_call(client, names, w, eps, method, repeats):
+    times, last = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        last = client.plan(names, w, eps, method)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), last
+
+
+def service_table(repeats):
+    env = os.environ.copy()
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(random.randint(30, 90)))
+    os.environ.update(env)
+    proc = start_node([], env=env, stdout=open(os.devnull, 'w'), stderr=open(os.devnull, 'w'))
+    print('\n1. service round trips, built-in arm (median of %d), ms' % repeats)
+    print(f'{"case":>12} {"eps^2":>7} {"toppra":>8} {"pmp":>8} {"direct":>8} {"pmp/toppra":>10} '
+          f'{"direct/pmp":>10} {"J pmp":>10} {"J direct":>10} {"pmp used":>9}')
+    try:
+        with PlanClient(wait=60) as client:
+            for name, names, w in ARM_CASES:
+                for eps2 in (0.1, 0.005, 1e-4):
+                    eps = eps2 ** 0.5
+                    t_to, _ = _median_call(client, names, w, 0.0, 'toppra', repeats)
+                    t_pmp, r_pmp = _median_call(client, names, w, eps, 'pmp', repeats)
+                    t_dir, r_dir = _median_call(client, names, w, eps, 'direct', repeats)
+                    print(f'{name:>12} {eps2:7g} {t_to * 1e3:8.1f} {t_pmp * 1e3:8.1f} '
+                          f'{t_dir * 1e3:8.1f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f} '
+                          f'{r_pmp.cost:10.6f} {r_dir.cost:10.6f} {r_pmp.method:>9}')
+    finally:
+        stop_node(proc)
+
+
+def grid_table():
+    print('\n2. planning time [ms] against the grid size (in-process, median of 3)')
+    cases = [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2])]
+    panda = RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
+    rng = np.random.default_rng(0)
+    names = panda.joint_names[:7]
+    sub = panda.subset(names)
+    mid, span = 0.5 * (sub.position_lower + sub.position_upper), \
+        0.5 * (sub.position_upper - sub.position_lower)
+    w = mid + 0.25 * span * np.sin(np.linspace(0, 2, 10)[:, None] * (1 + np.arange(7)))
+    cases.append(('panda 10 wp', panda, names, w))
+    print(f'{"case":>12} {"N":>6} {"toppra":>8} {"pmp":>8} {"pmp/toppra":>10} {"pmp used":>9}')
+    for name, model, names, w in cases:
+        planner = Planner(model)
+        for n in (100, 250, 500, 1000, 2000):
+            s = PlannerSettings(grid_points=n)
+            t = {}
+            for method in ('toppra', 'pmp'):
+                runs = []
+                for _ in range(3):
+                    r = planner.plan(names, w, 0.005 ** 0.5, method, s)
+                    runs.append(r.planning_time)
+                t[method] = statistics.median(runs)
+            print(f'{name:>12} {n:6d} {t["toppra"] * 1e3:8.1f} {t["pmp"] * 1e3:8.1f} '
+                  f'{t["pmp"] / t["toppra"]:10.2f} {r.method:>9}')
+
+
+def convergence_table():
+    print('\n3. direct method: cost against grid size, built-in arm, s-curve, vs pmp')
+    model = RobotModel.builtin()
+    w = ARM_CASES[1][2]
+    path = JointPath(w)
+    planner = Planner(model)
+    for eps2 in (0.005, 1e-4):
+        r = planner.plan(ARM_CASES[1][1], w, eps2 ** 0.5, 'pmp')
+        print(f'  eps^2 = {eps2:g}: pmp J = {r.cost:.8f} ({r.method})')
+        print(f'  {"N":>6} {"J direct":>12} {"J/J_pmp - 1":>12} {"time [s]":>9}')
+        for n in (100, 200, 400, 800, 1600):
+            pd = compute_path_dynamics(model, path, path.grid(n))
+            t0 = time.perf_counter()
+            m = solve_direct(pd, eps2 ** 0.5)
+            dt = time.perf_counter() - t0
+            J = m.duration + eps2 * m.energy(pd)
+            print(f'  {n:6d} {J:12.8f} {J / r.cost - 1:12.2e} {dt:9.2f}')
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser()
+    p.add_argument('--repeats', type=int, default=7)
+    args = p.parse_args(argv)
+    print(f'python {sys.version.split()[0]}, {os.cpu_count()} cores')
+    service_table(args.repeats)
+    grid_table()
+    convergence_table()
+
+
+if __name__ == '__main__':
+    main()

@@ -100,7 +100,7 @@ def solve_direct(pd, eps, deadline=None):
         cons.append(cp.SOC(e + v, cp.vstack(rows + [e - v]), axis=0))
         objective = objective + eps2 * tau_scale ** 2 * (h @ e)  # e in (tau / tau_scale)^2
     problem = cp.Problem(cp.Minimize(objective), cons)
-    errors = []
+    errors, solved = [], False
     for options in _CLARABEL_LADDER:
         if deadline is not None:
             left = deadline - time.monotonic()
@@ -118,9 +118,10 @@ def solve_direct(pd, eps, deadline=None):
             errors.append(str(exc))
             continue
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and x_in.value is not None:
+            solved = True
             break
         errors.append(f'status {problem.status!r}')
-    else:
+    if not solved:
         raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
     x = np.concatenate([[0.0], np.maximum(x_in.value, 0.0), [0.0]])
     motion = GridMotion(s, x)

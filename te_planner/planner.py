@@ -32,6 +32,7 @@ from .sampling import sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
+SEED_GRID_POINTS = 150   # grid of the direct solution that seeds multiple shooting
 
 
 class PlanningError(ValueError):
@@ -208,7 +209,7 @@ class Planner:
             if method != 'toppra':
                 notes.append('eps = 0: time-optimal (TOPP-RA)')
         elif method == 'pmp':
-            motion, used = self._pmp(model, pd, eps, topp, settings, deadline, diag, notes)
+            motion, used = self._pmp(model, path, pd, eps, topp, settings, deadline, diag, notes)
         else:
             motion = self._direct(pd, eps, diag, deadline, settings)
         energy = motion.energy(pd)
@@ -220,7 +221,7 @@ class Planner:
         msg = [f'{used}: t_f = {_fmt(t_f)} s ({100 * diag["gap_to_time_optimal"]:+.2f} % vs '
                f'time-optimal {_fmt(topp.duration)} s)']
         if 'shooting_residual' in diag:
-            msg.append(f'shooting residual {diag["shooting_residual"]:.1e}, '
+            msg.append(f'{diag["shooting"]}: residual {diag["shooting_residual"]:.1e}, '
                        f'max|H| {diag["max_abs_H"]:.1e}, {diag["shots"]} shots')
             msg.append('arcs ' + ', '.join(f'{a} [{s0:.3f}, {s1:.3f}]'
                                            for a, s0, s1 in diag['arcs']))
@@ -233,17 +234,22 @@ class Planner:
                           path_dynamics=pd, diagnostics=diag)
 
     # ---------------------------------------------------------------- methods
-    def _pmp(self, model, pd, eps, topp, settings, deadline, diag, notes):
+    def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):
+        def seed():  # a coarse direct solution seeds multiple shooting
+            coarse = compute_path_dynamics(model, path, path.grid(SEED_GRID_POINTS))
+            return solve_direct(coarse, eps, deadline)
+
         try:
             sol = solve_pmp(pd, eps, topp.duration, n_steps=settings.pmp_steps,
-                            deadline=deadline, tol=settings.tolerance)
+                            deadline=deadline, tol=settings.tolerance, seed=seed)
         except PlanningTimeout:
             raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
                                 'before the PMP shooting converged') from None
         except PmpFailure as exc:
             notes.append(f'pmp failed ({exc}); answered by direct')
             return self._direct(pd, eps, diag, deadline, settings), 'direct'
-        diag.update(shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
+        diag.update(shooting=sol.method,
+                    shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)
         x_vel = pd.x_max_velocity()

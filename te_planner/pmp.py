@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
 
 from . import pmp_kernel as K
@@ -54,6 +55,7 @@ class PmpSolution:
     max_abs_H: float
     shots: int
     continuation: list = field(default_factory=list)
+    method: str = 'single shooting'
 
     @property
     def duration(self):
@@ -120,13 +122,13 @@ class _Shooter:
         else:
             rec = self._dummy
         self.shots += 1
-        out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, self.eps2, pd.length, pd.breaks, lam1,
-                      self.lam2, self.dt, self.max_steps, record, *rec)
+        out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, self.eps2, pd.length, pd.breaks, 0.0,
+                      0.0, lam1, self.lam2, self.dt, self.max_steps, record, *rec)
         self.last = out
         return out, rec
 
     def miss(self, lam1):
-        (status, _, t_end, s_end, sd_end, u_end, E, _), _ = self.run(lam1)
+        (status, _, t_end, s_end, sd_end, u_end, E, _, _, _), _ = self.run(lam1)
         s_f = self.pd.length
         if not all(np.isfinite((t_end, s_end, sd_end, u_end, E))):
             raise PmpFailure(f'the shot from lam1 = {lam1:.6g} produced a non-finite state '
@@ -187,14 +189,14 @@ def _shoot_eps(pd, eps2, lam1_guess, t_guess, n_steps, deadline, tol):
     best = None
     for cand in (lam1, a, b):
         out, rec = shooter.run(cand, record=True)
-        status, nodes, t_end, s_end, sd_end, u_end, E, hmax = out
+        status, nodes, t_end, s_end, sd_end, u_end, E, hmax, _, _ = out
         res_s = abs(s_end - pd.length)
         res = max(res_s / pd.length, sd_end * t_end / pd.length)
         if best is None or res < best[0]:
             best = (res, cand, out, rec)
     shots += shooter.shots
     res, lam1, out, rec = best
-    status, nodes, t_end, s_end, sd_end, u_end, E, hmax = out
+    status, nodes, t_end, s_end, sd_end, u_end, E, hmax, _, _ = out
     if res > tol:
         raise PmpFailure(
             f'shooting at eps^2 = {eps2:.3g} converged to a jump of the miss function: '
@@ -206,29 +208,52 @@ def _shoot_eps(pd, eps2, lam1_guess, t_guess, n_steps, deadline, tol):
                        residual_sd=sd_end, max_abs_H=float(np.max(np.abs(H))), shots=shots)
 
 
-def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuation_factor=0.2):
+def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuation_factor=0.2,
+              seed=None, segments=16):
     """
     Time-energy optimal motion for eps > 0 by shooting on lam1(0).
 
     pd: PathDynamics; eps: the weight (cost t_f + eps^2 E); t_ref: a duration
     scale [s] (the TOPP-RA time); n_steps: RK4 steps over the motion; deadline:
     time.monotonic() value after which PlanningTimeout is raised; tol: accepted
-    end residual, relative to the path length. Raises PmpFailure if neither a
-    direct attempt nor continuation from eps^2 = 1 converges.
+    end residual, relative to the path length.
+
+    Tried in turn: single shooting from the closed-form guess of lam1(0);
+    multiple shooting (``segments`` segments, Newton on the junction states)
+    seeded from the motion ``seed()`` returns (a coarse direct solution), for
+    long or slow motions whose costate dynamics make single shooting too
+    sensitive; continuation in eps^2 from 1 down to eps^2. Raises PmpFailure if
+    none converges.
     """
     eps2 = float(eps) ** 2
     if not eps2 > 0:
         raise ValueError('solve_pmp needs eps > 0 (eps = 0 is the time-optimal problem)')
     t_guess = max(t_ref, _free_time_guess(pd, eps2))
+    errors = []
     try:
         return _shoot_eps(pd, eps2, None, t_guess, n_steps, deadline, tol)
-    except PmpFailure as first:
-        direct_error = first
-    # continuation from a large eps down to the target
+    except PmpFailure as exc:
+        errors.append(f'single shooting: {exc}')
+    if seed is not None:
+        try:
+            sol = _multiple_shooting(pd, eps2, seed(), segments, n_steps, deadline, tol)
+            sol.method = 'multiple shooting'
+            return sol
+        except PmpFailure as exc:
+            errors.append(f'multiple shooting: {exc}')
+    try:
+        return _continuation(pd, eps2, t_ref, n_steps, deadline, tol, continuation_factor)
+    except PmpFailure as exc:
+        errors.append(str(exc))
+    raise PmpFailure('; '.join(errors))
+
+
+def _continuation(pd, eps2, t_ref, n_steps, deadline, tol, factor):
+    """The paper's continuation: solve eps^2 = 1, then smaller eps^2, each seeding the next."""
     eps2_start = max(1.0, eps2)
     sequence = [eps2_start]
-    while sequence[-1] * continuation_factor > eps2:
-        sequence.append(sequence[-1] * continuation_factor)
+    while sequence[-1] * factor > eps2:
+        sequence.append(sequence[-1] * factor)
     if sequence[-1] != eps2:
         sequence.append(eps2)
     lam1, t_f, steps = None, max(t_ref, _free_time_guess(pd, eps2_start)), []
@@ -236,8 +261,8 @@ def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuatio
         try:
             sol = _shoot_eps(pd, e2, lam1, t_f, n_steps, deadline, tol)
         except PmpFailure as exc:
-            raise PmpFailure(f'{direct_error}; continuation in eps^2 from {eps2_start:g} '
-                             f'failed at eps^2 = {e2:.3g}: {exc}') from None
+            raise PmpFailure(f'continuation in eps^2 from {eps2_start:g} failed at eps^2 = '
+                             f'{e2:.3g}: {exc}') from None
         if i + 1 < len(sequence):
             # lam1 scales roughly like sqrt(eps) for a free (unconstrained) motion
             ratio = (sequence[i + 1] / e2) ** 0.25
@@ -245,7 +270,247 @@ def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuatio
         steps.append((e2, sol.duration, sol.shots))
     sol.continuation = steps
     sol.shots = sum(s[2] for s in steps)
+    sol.method = 'continuation'
     return sol
+
+
+def _costates_of(pd, eps2, s, sd, u):
+    """lam1, lam2 of a primal state from H_u = 0 and H = 0 (exact on interior arcs)."""
+    m, b, g = pd.evaluate(s)
+    tau = m * u[:, None] + b * (sd ** 2)[:, None] + g
+    lam2 = -2.0 * eps2 * np.sum(m * tau, axis=1)
+    lam1 = -(1.0 + eps2 * np.sum(tau ** 2, axis=1) + lam2 * u) / sd
+    return lam1, lam2
+
+
+class _Segments:
+    """The segments of a multiple-shooting problem and their residual."""
+
+    def __init__(self, pd, eps2, s_nodes, lam2_0, dt, max_steps, deadline):
+        self.pd, self.eps2, self.lam2_0 = pd, eps2, lam2_0
+        self.bounds = np.concatenate([[0.0], s_nodes, [pd.length]])
+        self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
+        self.shots = 0
+        self._dummy = (np.empty(1), np.empty((1, 5)), np.empty((1, 5)), np.empty(1),
+                       np.empty(1, dtype=np.int64), np.empty(1))
+
+    def start(self, i, Z):
+        if i == 0:
+            return 0.0, 0.0, Z[0], self.lam2_0
+        sd, l1, l2 = Z[3 * i - 2:3 * i + 1]
+        return self.bounds[i], sd, l1, l2
+
+    def run(self, i, z, record=False):
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise PlanningTimeout('planning_timeout reached during PMP multiple shooting')
+        pd = self.pd
+        size = self.max_steps + 2
+        rec = (np.empty(size), np.empty((size, 5)), np.empty((size, 5)), np.empty(size),
+               np.empty(size, dtype=np.int64), np.empty(size)) if record else self._dummy
+        self.shots += 1
+        out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, self.eps2, self.bounds[i + 1],
+                      pd.breaks, *z, self.dt, self.max_steps, record, *rec)
+        return out, rec
+
+    def output(self, i, z):
+        """(sd, lam1, lam2) at the segment's end, or the end miss for the last one; None if
+        the segment did not reach its end."""
+        out, _ = self.run(i, z)
+        status, _, t_end, s_end, sd_end, u_end, E, _, l1, l2 = out
+        if not np.all(np.isfinite((s_end, sd_end, l1, l2, E))):
+            return None
+        last = i == len(self.bounds) - 2
+        if not last:
+            return np.array([sd_end, l1, l2]) if status == K.PASSED_END and sd_end > 0 else None
+        s_f = self.pd.length
+        if status == K.STOPPED:
+            return np.array([(s_end - s_f) / s_f])
+        if status == K.PASSED_END and u_end < 0:
+            return np.array([sd_end ** 2 / (2.0 * -u_end * s_f)])
+        return None
+
+    def residual(self, Z):
+        M = len(self.bounds) - 1
+        R = np.empty(len(Z))
+        outs = []
+        for i in range(M):
+            o = self.output(i, self.start(i, Z))
+            if o is None:
+                return None, None
+            outs.append(o)
+            if i < M - 1:
+                R[3 * i:3 * i + 3] = o - Z[3 * i + 1:3 * i + 4]
+            else:
+                R[-1] = o[0]
+        return R, outs
+
+    def jacobian(self, Z, outs):
+        M = len(self.bounds) - 1
+        J = np.zeros((len(Z), len(Z)))
+        for i in range(M):
+            cols = [0] if i == 0 else [3 * i - 2, 3 * i - 1, 3 * i]
+            rows = slice(3 * i, 3 * i + 3) if i < M - 1 else slice(len(Z) - 1, len(Z))
+            for c in cols:
+                h = 1e-7 * max(abs(Z[c]), 1e-3)
+                Zp = Z.copy()
+                Zp[c] += h
+                o = self.output(i, self.start(i, Zp))
+                if o is None:
+                    Zp[c] -= 2 * h
+                    o = self.output(i, self.start(i, Zp))
+                    if o is None:
+                        raise PmpFailure(f'segment {i} fails next to the current iterate')
+                    h = -h
+                J[rows, c] = (o - outs[i]) / h
+            if i < M - 1:
+                J[3 * i:3 * i + 3, 3 * i + 1:3 * i + 4] -= np.eye(3)
+        return J
+
+
+def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol, max_iter=30):
+    """
+    Newton on the junction states of ``n_seg`` segments, seeded from the motion ``guess``.
+
+    Junctions sit at the guess's positions at equal fractions of its duration; the
+    guess's costates follow from H_u = 0 and H = 0. The first segment starts at rest
+    with lam2(0) from H = 0; the last must stop at s_f.
+    """
+    T = guess.duration
+    if not np.isfinite(T) or T <= 0:
+        raise PmpFailure('the seed motion has no finite duration')
+    lam2_0, _, _ = initial_costate(pd, eps2)
+    tq = T * np.concatenate([[0.25 / n_seg], np.arange(1, n_seg) / n_seg])
+    s_q, sd_q, u_q = guess.state(tq)
+    if hasattr(guess, 'x'):
+        # sdd from a smooth fit of sd^2(s) (sdd = (sd^2)'/2): the grid motion's own sdd is
+        # piecewise constant, too rough for H_u = 0
+        x_fit = CubicSpline(guess.s, guess.x)
+        sd_q = np.sqrt(np.maximum(x_fit(s_q), 1e-12))
+        u_q = 0.5 * x_fit(s_q, 1)
+    _, lam2_q = _costates_of(pd, eps2, s_q, sd_q, u_q)
+    dt = T / n_steps
+    segs = _Segments(pd, eps2, s_q[1:], lam2_0, dt, max_steps=3 * n_steps + 100,
+                     deadline=deadline)
+    Z = _initialize_segments(segs, sd_q, lam2_q, lam2_0, T)
+    scale = np.abs(Z) + 1e-3 * np.max(np.abs(Z))
+    R, outs = segs.residual(Z)
+    if R is None:
+        raise PmpFailure('a segment of the seed does not reach its end')
+    for it in range(max_iter):
+        norm = np.max(np.abs(R[:-1]) / scale[1:]) if len(R) > 1 else 0.0
+        if norm < 1e-11 and abs(R[-1]) < 0.1 * tol:
+            break
+        J = segs.jacobian(Z, outs)
+        try:
+            step = np.linalg.solve(J, -R)
+        except np.linalg.LinAlgError:
+            raise PmpFailure('singular Newton system in multiple shooting') from None
+        merit = np.linalg.norm(R / np.concatenate([scale[1:], [1.0]]))
+        alpha = 1.0
+        for _ in range(12):
+            Zn = Z + alpha * step
+            Rn, outs_n = segs.residual(Zn)
+            if Rn is not None and np.linalg.norm(Rn / np.concatenate([scale[1:], [1.0]])) < merit:
+                break
+            alpha *= 0.5
+        else:
+            raise PmpFailure(f'multiple shooting stalled after {it} Newton steps '
+                             f'(junction residual {norm:.2e}, end miss {R[-1]:.2e})')
+        Z, R, outs = Zn, Rn, outs_n
+    else:
+        raise PmpFailure(f'multiple shooting did not converge in {max_iter} Newton steps')
+    return _assemble(segs, Z, lam2_0, tol)
+
+
+def _lam1_from_H(pd, eps2, s, sd, lam2):
+    """lam1 that makes H = 0 at (s, sd) with lam2 (the control follows from lam2 alone)."""
+    one = np.array([s], dtype=float)
+    u, _ = K.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, eps2, one, np.array([sd]),
+                          np.array([lam2]))
+    m, b, g = pd.evaluate(one)
+    tau = m[0] * u[0] + b[0] * sd ** 2 + g[0]
+    return -(1.0 + eps2 * tau @ tau + lam2 * u[0]) / sd
+
+
+def _initialize_segments(segs, sd_q, lam2_q, lam2_0, T):
+    """
+    Junction states of the seed made consistent segment by segment.
+
+    Each segment keeps the seed's speed at its start and H = 0 there, and gets the one
+    costate (lam1(0) for the first, lam2 for the others) that brings it to the seed's
+    speed at its end (for the last: to rest at s_f), by a bracketing root search.
+    Every segment then reaches its end, which Newton needs to start.
+    """
+    pd, eps2 = segs.pd, segs.eps2
+    M = len(segs.bounds) - 1
+    Z = np.empty(3 * (M - 1) + 1)
+
+    def start(i, c):
+        if i == 0:
+            return 0.0, 0.0, c, lam2_0
+        s0, sd0 = segs.bounds[i], sd_q[i]
+        return s0, sd0, _lam1_from_H(pd, eps2, s0, sd0, c), c
+
+    def miss(i, c):
+        out, _ = segs.run(i, start(i, c))
+        status, _, _, s_end, sd_end, u_end = out[:6]
+        target = segs.bounds[i + 1]
+        span = target - segs.bounds[i]
+        if not np.isfinite(sd_end) or status == K.ABOVE_MVC:
+            return 10.0
+        if status == K.STOPPED:
+            return (s_end - target) / span - 1.0          # too slow: below -1
+        if i < M - 1:
+            return sd_end / sd_q[i + 1] - 1.0              # speed error at the end
+        return sd_end ** 2 / (2.0 * abs(u_end) * span) if u_end < 0 else 10.0
+
+    for i in range(M):
+        guess = 2.0 * lam2_0 / T if i == 0 else lam2_q[i]
+        sign = 1.0 if i == 0 else -1.0   # lam1(0) up: faster; lam2 up: slower
+        f = (lambda c, i=i: sign * miss(i, c))
+        a, b = _bracket(f, guess, 0.05 * abs(guess) + 1e-6)
+        c = brentq(f, a, b, xtol=1e-12 * max(1.0, abs(a)), rtol=1e-12, maxiter=100) \
+            if a != b else a
+        # at a jump of the miss function keep a side on which the segment reaches its end
+        reaching = [x for x in (c, a, b) if segs.output(i, start(i, x)) is not None]
+        if not reaching:
+            raise PmpFailure(f'segment {i} of the seed cannot be made to reach its end')
+        c = reaching[0]
+        if i == 0:
+            Z[0] = c
+        else:
+            z = start(i, c)
+            Z[3 * i - 2:3 * i + 1] = z[1], z[2], z[3]
+    return Z
+
+
+def _assemble(segs, Z, lam2_0, tol):
+    """Record every segment of the converged multiple shot and join them into one motion."""
+    pd = segs.pd
+    parts, t0, E0, hmax, end = [], 0.0, 0.0, 0.0, None
+    M = len(segs.bounds) - 1
+    for i in range(M):
+        out, rec = segs.run(i, segs.start(i, Z), record=True)
+        status, nodes = out[0], out[1]
+        t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
+        t += t0
+        y[:, 4] += E0
+        first = 0 if i == 0 else 1      # the junction node is the previous segment's last
+        parts.append((t[first:], y[first:], dy[first:], u[first:], arc[first:], H[first:]))
+        t0, E0 = t[-1], y[-1, 4]
+        hmax = max(hmax, float(np.max(np.abs(H))))
+        end = out
+    t, y, dy, u, arc, H = (np.concatenate([p[k] for p in parts]) for k in range(6))
+    status, _, t_end, s_end, sd_end = end[:5]
+    res = max(abs(s_end - pd.length) / pd.length, sd_end * t_end / pd.length)
+    if res > tol:
+        raise PmpFailure(f'multiple shooting ends {s_end - pd.length:+.3g} from the end of the '
+                         f'path with speed {sd_end:.3g}')
+    y[-1, 1] = 0.0
+    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=segs.eps2)
+    return PmpSolution(motion=motion, lam1=float(Z[0]), lam2=lam2_0,
+                       residual_s=abs(s_end - pd.length), residual_sd=sd_end,
+                       max_abs_H=hmax, shots=segs.shots)
 
 
 def _free_time_guess(pd, eps2):

@@ -186,10 +186,12 @@ def _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, k, kmax, val, der, tau, k1, k2,
 
 
 @njit(cache=True)
-def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max_steps,
-          record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
+def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0, dt,
+          max_steps, record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
     """
-    Integrate from rest at s = 0 with costates (lam1_0, lam2_0).
+    Integrate from (s0, sd0) with costates (lam1_0, lam2_0) until s_f.
+
+    From rest (sd0 = 0) the first control must move forward (else BAD_START).
 
     breaks: increasing s values inside (0, s_f) where the path dynamics are only
     C0 in s (the waypoints); a step that would cross one is cut there, so RK4
@@ -199,13 +201,16 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
     admissible region, or after max_steps steps of dt. With record, fills the
     rec_* arrays (length >= max_steps + 2) at every node, the end point last.
 
-    Returns (status, n_nodes, t_end, s_end, sd_end, u_end, E, max|H|).
+    Returns (status, n_nodes, t_end, s_end, sd_end, u_end, E, max|H|, lam1_end,
+    lam2_end).
     """
     n = tau_lo.shape[0]
     val = np.empty(3 * n)
     der = np.empty(3 * n)
     tau = np.empty(n)
     y = np.zeros(5)
+    y[0] = s0
+    y[1] = sd0
     y[2] = lam1_0
     y[3] = lam2_0
     k1 = np.empty(5)
@@ -226,10 +231,10 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
     if record:
         _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
     nodes += 1
-    if u <= 0.0 or arc == INADMISSIBLE:
-        return BAD_START, nodes, t, y[0], y[1], u, y[4], hmax
-    nb = 0
+    if (sd0 <= 0.0 and u <= 0.0) or arc == INADMISSIBLE:
+        return BAD_START, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
     n_breaks = breaks.shape[0]
+    nb = np.searchsorted(breaks, s0, side='right')
     break_idx = np.searchsorted(grid, breaks)
     for step in range(max_steps):
         kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, dt, kk, KMAX, val, der, tau,
@@ -315,7 +320,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
             if record:
                 _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
             nodes += 1
-            return status, nodes, t, y[0], y[1], u, y[4], hmax
+            return status, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
         t += h
         for i in range(5):
             y[i] = yn[i]
@@ -324,9 +329,9 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, lam1_0, lam2_0, dt, max
             _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
         nodes += 1
         if arc == INADMISSIBLE:
-            return ABOVE_MVC, nodes, t, y[0], y[1], u, y[4], hmax
+            return ABOVE_MVC, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
         hmax = max(hmax, abs(H))
-    return OUT_OF_STEPS, nodes, t, y[0], y[1], u, y[4], hmax
+    return OUT_OF_STEPS, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
 
 
 @njit(cache=True)

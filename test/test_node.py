@@ -83,7 +83,7 @@ def test_service_round_trip(client, method):
     if method == 'pmp':
         # a time-energy optimal motion starts and ends with a non-zero acceleration
         assert np.linalg.norm(qdd[0]) > 0.1 and np.linalg.norm(qdd[-1]) > 0.1
-        assert 'shooting residual' in r.message and 'arcs' in r.message
+        assert 'shooting: residual' in r.message and 'arcs' in r.message
 
 
 def test_defaults_from_parameters(client):

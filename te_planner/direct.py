@@ -11,7 +11,7 @@ the nodes and a constant sdd a_k = (x_k+1 - x_k) / (2 h_k) on each interval:
                                                  (h_k w_k = dt_k exactly at the optimum)
                e_k v_k >= |tau_k|^2                       (h_k e_k = |tau_k|^2 dt_k)
                tau_lo <= m a_k + b x + g <= tau_hi  at both ends of interval k
-               c_k <= sd_vel,k                                      (joint velocity limits)
+               x_k <= sd_vel,k^2                                    (joint velocity limits)
 
 with tau_k the torque at the interval's midpoint. x_0 = x_N = 0 are constants,
 not constraints (as a constraint an interior-point solver leaves x_0 at its
@@ -77,10 +77,14 @@ def solve_direct(pd, eps, deadline=None):
         v <= 0.5 * (c_all[:-1] + c_all[1:]),
         cp.SOC(w + v, cp.vstack([2.0 * np.ones(N), w - v]), axis=0),
     ]
+    # Velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
+    # exceed it). Only bounds that can bind are added: far above the torque-limited
+    # speed they would only add large numbers to the problem.
     x_vel = pd.x_max_velocity()[1:-1]
-    finite = np.isfinite(x_vel)
-    if finite.any():  # on sd = c (not on x = sd^2): smaller numbers, same optimum
-        cons.append(c_in[np.flatnonzero(finite)] <= np.sqrt(x_vel[finite]))
+    x_torque = pd.max_velocity_curve(velocity_limits=False)[1:-1] ** 2
+    binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque))
+    if binding.size:  # rows scaled to O(1)
+        cons.append(cp.multiply(x_in[binding], 1.0 / x_vel[binding]) <= 1.0)
     s_mid = 0.5 * (s[:-1] + s[1:])
     m_mid, b_mid, g_mid = pd.evaluate(s_mid)
     x_mid = 0.5 * (X[:-1] + X[1:])

@@ -100,14 +100,15 @@ class PathDynamics:
         lower[zero] = -np.inf
         return lower.max(axis=1), upper.min(axis=1)
 
-    def max_velocity_curve(self, iterations=60):
+    def max_velocity_curve(self, iterations=60, velocity_limits=True):
         """
         The maximum velocity curve sd_max(s) on the grid (N+1,).
 
         The largest sd at which some sdd keeps every torque within its limits (and,
-        with velocity limits, every joint speed), found by bisection on sd^2.
+        with velocity_limits, every joint speed), found by bisection on sd^2.
         """
-        cap = np.minimum(self.x_max_velocity(), 1e12)
+        x_vel = self.x_max_velocity() if velocity_limits else np.full(len(self.s), np.inf)
+        cap = np.minimum(x_vel, 1e12)
         hi = np.minimum(1.0, cap)
         for _ in range(13):  # grow the bracket tenfold until inadmissible or capped
             grow = self._admissible(hi) & (hi < cap)

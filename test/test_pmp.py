@@ -129,3 +129,20 @@ def test_motion_time_decreases_to_toppra(planner, arm, name):
     for r in results:
         s, sd, _ = r.motion.state(r.motion.t)
         assert np.all(sd <= np.sqrt(np.interp(s, topp.s, topp.x)) * (1 + 1e-3))
+
+
+@pytest.mark.parametrize('eps2', [0.1, 1e-3, 1e-4])
+def test_multiple_shooting_and_continuation_agree_with_single_shooting(arm, eps2):
+    """The three shooting strategies of solve_pmp reach the same optimum."""
+    from te_planner import pmp
+    path = JointPath(ARM_PATHS['s_curve'])
+    pd = compute_path_dynamics(arm, path, path.grid(1000))
+    t_ref = solve_time_optimal(path, pd).duration
+    single = pmp._shoot_eps(pd, eps2, None, max(t_ref, pmp._free_time_guess(pd, eps2)), 2000,
+                            None, 1e-6)
+    seed = solve_direct(compute_path_dynamics(arm, path, path.grid(150)), eps2 ** 0.5)
+    multi = pmp._multiple_shooting(pd, eps2, seed, 16, 2000, None, 1e-6)
+    cont = pmp._continuation(pd, eps2, t_ref, 2000, None, 1e-6, 0.2)
+    J = [s.duration + eps2 * s.energy for s in (single, multi, cont)]
+    assert abs(J[1] / J[0] - 1) < 1e-7 and abs(J[2] / J[0] - 1) < 1e-7, J
+    assert len(cont.continuation) >= 2 and multi.max_abs_H < 1e-4

@@ -1,0 +1,137 @@
+"""
+Real arms from URDF (example-robot-data's Panda and UR5) with gravity; zero-inertia points,
+velocity limits and infeasible problems.
+"""
+
+import numpy as np
+import pytest
+
+from te_planner.model import RobotModel, example_robot_urdf
+from te_planner.path import JointPath
+from te_planner.path_dynamics import compute_path_dynamics
+from te_planner.planner import Planner, PlannerSettings
+
+from conftest import ARM_PATHS, direct_converged
+
+
+@pytest.fixture(scope='module')
+def panda():
+    return RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
+
+
+@pytest.fixture(scope='module')
+def ur5():
+    return RobotModel.from_urdf_file(example_robot_urdf('ur_description/urdf/ur5_robot.urdf'))
+
+
+def waypoints(model, names, k, seed):
+    """k waypoints inside the joint limits: a smooth random walk from mid-range."""
+    sub = model.subset(names)
+    lo, hi = sub.position_lower, sub.position_upper
+    lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    rng = np.random.default_rng(seed)
+    steps = rng.uniform(-1, 1, (k, len(names))) * 0.6 / np.sqrt(k)
+    return np.clip(mid + half * np.cumsum(steps, axis=0), lo + 0.1 * half, hi - 0.1 * half)
+
+
+def test_urdf_joints_limits_and_gravity(panda, ur5):
+    assert panda.joint_names[:7] == [f'panda_joint{i}' for i in range(1, 8)]
+    assert panda.n == 9 and panda.gravity
+    np.testing.assert_allclose(panda.torque_limits[:7], [87, 87, 87, 87, 12, 12, 12])
+    np.testing.assert_allclose(panda.velocity_limits[:4], 2.175)
+    assert ur5.n == 6 and ur5.torque_limits[0] == 150
+    # gravity acts: holding the UR5 arm out needs shoulder torque
+    assert abs(ur5.rnea(np.array([0, -1.2, 0.5, 0, 0, 0]), np.zeros(6), np.zeros(6))[1]) > 10
+
+
+def test_a_request_names_a_subset(panda):
+    names = panda.joint_names[:7]
+    held = RobotModel(panda.pin_model, hold_positions={'panda_finger_joint1': 0.03,
+                                                        'panda_finger_joint2': 0.03})
+    r = Planner(held).plan(names, waypoints(panda, names, 5, 0), 0.1, 'pmp')
+    assert r.success, r.message
+    assert r.joint_names == names and r.trajectory.q.shape[1] == 7
+    sub = held.subset(names)
+    assert sub.hold_positions == {'panda_finger_joint1': 0.03, 'panda_finger_joint2': 0.03}
+
+
+CASES = [('panda', k, e2) for k in (5, 10, 20) for e2 in (0.01, 0.001)] + \
+        [('ur5', k, e2) for k in (5, 10, 20) for e2 in (0.01, 0.001)]
+
+
+@pytest.mark.parametrize('robot, k, eps2', CASES)
+def test_real_arm_optimum_and_limits(request, robot, k, eps2):
+    model = request.getfixturevalue(robot)
+    names = model.joint_names[:7] if robot == 'panda' else model.joint_names
+    w = waypoints(model, names, k, seed=k)
+    r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp')
+    assert r.success, r.message
+    assert r.method == 'pmp' or 'answered by direct' in r.message
+    sub = model.subset(names)
+    costs, limit, order = direct_converged(sub, w, eps2)
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit, r.message)
+    tr = r.trajectory
+    tau = np.array([sub.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
+    np.testing.assert_allclose(tr.tau, tau, atol=1e-8)
+    assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 1e-3
+    assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-3
+
+
+def _zero_inertia_path(arm):
+    """A built-in-arm path along which m_1(s) changes sign."""
+    path = JointPath([[0.0, -1.0], [0.3, 0.2], [-0.2, 1.2]])
+    pd = compute_path_dynamics(arm, path, path.grid(400))
+    return path, pd
+
+
+def test_zero_inertia_point_against_direct(arm):
+    path, pd = _zero_inertia_path(arm)
+    m1 = pd.m[:, 0]
+    assert m1.min() < 0 < m1.max()           # the path really has a zero-inertia point
+    for eps2 in (0.01, 0.001, 1e-4):
+        r = Planner(arm).plan(['joint1', 'joint2'], path.waypoints, eps2 ** 0.5, 'pmp')
+        assert r.success, r.message
+        if eps2 >= 1e-3:
+            assert r.method == 'pmp', r.message
+        else:
+            # a torque bound arc through the zero-inertia point: the shooting is not solved
+            # there (known limitation, README); the answer says so and comes from direct
+            assert r.method == 'pmp' or 'answered by direct' in r.message, r.message
+        costs, limit, _ = direct_converged(arm, path.waypoints, eps2)
+        assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
+        assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + 1e-6
+
+
+def test_active_velocity_limit_is_handed_to_direct(arm):
+    slow = RobotModel.builtin(velocity_limits=[2.0, 2.0])
+    w = ARM_PATHS['bend']
+    r = Planner(slow).plan(['joint1', 'joint2'], w, 0.01, 'pmp')
+    assert r.success and r.method == 'direct'
+    assert 'exceeds a joint velocity limit' in r.message and 'answered by direct' in r.message
+    # the limit holds at the grid points; between them sd^2 is linear in s, so within 1e-5
+    assert np.max(np.abs(r.trajectory.qd)) <= 2.0 * (1 + 1e-5)
+    assert np.max(np.abs(r.trajectory.qd)) > 1.99      # the limit is active
+    costs, limit, _ = direct_converged(slow, w, 1e-4)
+    assert abs(r.cost / limit - 1) < 1e-4
+    # without the limit the optimum is faster
+    assert Planner(arm).plan(['joint1', 'joint2'], w, 0.01, 'pmp').motion_time < r.motion_time
+
+
+def test_gravity_beyond_a_torque_limit_is_a_result(panda):
+    names = panda.joint_names[:7]
+    weak = RobotModel(panda.pin_model, torque_limits=[87, 5, 87, 87, 12, 12, 12, 100, 100])
+    w = [[0, 0, 0, -1.5, 0, 1.5, 0], [0, 0.8, 0, -1.5, 0, 1.5, 0], [0, 1.2, 0, -1.0, 0, 1.5, 0]]
+    r = Planner(weak).plan(names, w, 0.1, 'pmp')
+    assert not r.success
+    assert "gravity alone needs" in r.message and "joint 'panda_joint2'" in r.message
+    assert 'between waypoints 0 and 1' in r.message and 'beyond its torque limit 5 N m' in \
+        r.message
+
+
+def test_curve_leaving_position_limits_names_joint_and_place(arm):
+    r = Planner(arm).plan(['joint1', 'joint2'], [[0, 0], [3.1, 0.0], [3.1, 1.0]], 0.1, 'pmp')
+    assert not r.success
+    assert "leaves the limits of joint 'joint1'" in r.message
+    assert 'between waypoints 1 and 2' in r.message and 'outside [-3.14159, 3.14159]' in \
+        r.message

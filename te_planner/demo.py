@@ -141,6 +141,7 @@ def run(out_dir, verbose=True):
          '+15 %; another arm, path and torque scale, so eps^2 means another trade-off)')
     summary['increase_at_0.005'] = inc
     summary['eps2_for_15_percent'] = eps2_15
+    summary['motion_time_at_15_percent'] = r15.motion_time
 
     # ---- tracking experiment
     setup = TrackingSetup()

@@ -262,7 +262,7 @@ class Planner:
                 notes.append(f'the pmp motion exceeds a joint velocity limit at s = '
                              f'{sol.motion.y[k, 0]:.3f} (velocity limits are state '
                              'constraints the shooting does not handle); answered by direct')
-                for key in ('shooting_residual', 'max_abs_H', 'shots', 'arcs'):
+                for key in ('shooting', 'shooting_residual', 'max_abs_H', 'shots', 'arcs'):
                     diag.pop(key)
                 return self._direct(pd, eps, diag, deadline, settings), 'direct'
         return sol.motion, 'pmp'

@@ -70,7 +70,6 @@ def grid_table():
     print('\n2. planning time [ms] against the grid size (in-process, median of 3)')
     cases = [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2])]
     panda = RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
-    rng = np.random.default_rng(0)
     names = panda.joint_names[:7]
     sub = panda.subset(names)
     mid, span = 0.5 * (sub.position_lower + sub.position_upper), \

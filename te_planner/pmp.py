@@ -467,7 +467,10 @@ def _initialize_segments(segs, sd_q, lam2_q, lam2_0, T):
     for i in range(M):
         guess = 2.0 * lam2_0 / T if i == 0 else lam2_q[i]
         sign = 1.0 if i == 0 else -1.0   # lam1(0) up: faster; lam2 up: slower
-        f = (lambda c, i=i: sign * miss(i, c))
+
+        def f(c, i=i, sign=sign):
+            return sign * miss(i, c)
+
         a, b = _bracket(f, guess, 0.05 * abs(guess) + 1e-6)
         c = brentq(f, a, b, xtol=1e-12 * max(1.0, abs(a)), rtol=1e-12, maxiter=100) \
             if a != b else a

@@ -284,8 +284,8 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
             for _ in range(8):
                 kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, ye)
-                uu, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, ye, kk, KMAX, val, der, tau,
-                                   k2)
+                uu, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, ye, kk, KMAX, val, der,
+                                      tau, k2)
                 if uu >= 0.0:
                     break
                 dh = -ye[1] / uu

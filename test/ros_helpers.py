@@ -35,3 +35,55 @@ def node_fixture(*ros_args):
         code = stop_node(proc)
         assert code == 0, f'node exit code {code}:\n{log.read_text()}'
     return _fixture
+
+
+class TopicProbe:
+    """
+    A node of the test's own that publishes ~/waypoints and records ~/trajectory and
+    ~/result of the planner (use as a context manager).
+    """
+
+    def __init__(self, name):
+        import rclpy
+        from trajectory_msgs.msg import JointTrajectory
+        from te_planner_interfaces.msg import PlanResult
+        isolate_ros()
+        self._rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.trajectories, self.results = [], []
+        self.node.create_subscription(JointTrajectory, '/te_planner/trajectory',
+                                      self.trajectories.append, 50)
+        self.node.create_subscription(PlanResult, '/te_planner/result', self.results.append, 50)
+        self.pub = self.node.create_publisher(JointTrajectory, '/te_planner/waypoints', 50)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def __enter__(self):
+        import time
+        deadline = time.monotonic() + 20
+        while self.pub.get_subscription_count() == 0 or \
+                self.node.count_publishers('/te_planner/result') == 0:
+            self.executor.spin_once(timeout_sec=0.1)
+            assert time.monotonic() < deadline, 'the planner did not connect'
+        time.sleep(0.5)
+        return self
+
+    def send(self, msg, timeout=30.0):
+        """Publish msg and wait for its PlanResult; returns it."""
+        import time
+        before = len(self.results)
+        self.pub.publish(msg)
+        deadline = time.monotonic() + timeout
+        while len(self.results) == before:
+            self.executor.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < deadline, 'no answer on ~/result'
+        for _ in range(10):  # let a trajectory published just before the result arrive
+            self.executor.spin_once(timeout_sec=0.02)
+        return self.results[-1]
+
+    def __exit__(self, *exc):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)

@@ -7,22 +7,17 @@ import math
 import os
 import subprocess
 import sys
-import threading
-import time
 
 import numpy as np
 import pytest
-import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-from trajectory_msgs.msg import JointTrajectory
 
 from te_planner.client import PlanClient, path_msg, start_node, stop_node
 from te_planner.model import RobotModel
-from te_planner_interfaces.msg import PlanResult
 
 from conftest import ARM_PATHS
-from ros_helpers import isolate_ros, node_fixture
+from ros_helpers import TopicProbe, isolate_ros, node_fixture
 
 PERIOD = 0.002
 node = node_fixture('-p', f'sample_period:={PERIOD}', '-p', 'epsilon:=0.2')
@@ -95,45 +90,16 @@ def test_defaults_from_parameters(client):
 
 
 def test_topic_pipeline(node):
-    isolate_ros()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    n = rclpy.create_node('topic_tester', context=ctx)
-    got_traj, got_result = [], []
-    n.create_subscription(JointTrajectory, '/te_planner/trajectory', got_traj.append, 10)
-    n.create_subscription(PlanResult, '/te_planner/result', got_result.append, 10)
-    pub = n.create_publisher(JointTrajectory, '/te_planner/waypoints', 10)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(n)
-    try:
-        deadline = time.monotonic() + 20
-        while pub.get_subscription_count() == 0 or n.count_publishers(
-                '/te_planner/result') == 0:
-            ex.spin_once(timeout_sec=0.1)
-            assert time.monotonic() < deadline, 'the node did not connect'
-        time.sleep(0.5)
-        pub.publish(path_msg(['joint1', 'joint2'], ARM_PATHS['bend']))
-        deadline = time.monotonic() + 30
-        while not (got_traj and got_result):
-            ex.spin_once(timeout_sec=0.1)
-            assert time.monotonic() < deadline, 'no answer on the topics'
-        assert got_result[0].success and got_result[0].method == 'pmp'
-        check_contract(got_traj[0], ARM_PATHS['bend'])
+    with TopicProbe('topic_tester') as probe:
+        result = probe.send(path_msg(['joint1', 'joint2'], ARM_PATHS['bend']))
+        assert result.success and result.method == 'pmp'
+        assert len(probe.trajectories) == 1
+        check_contract(probe.trajectories[0], ARM_PATHS['bend'])
         # a bad path: a result saying why, and no trajectory
-        pub.publish(path_msg(['joint1', 'elbow'], ARM_PATHS['bend']))
-        deadline = time.monotonic() + 30
-        while len(got_result) < 2:
-            ex.spin_once(timeout_sec=0.1)
-            assert time.monotonic() < deadline
-        for _ in range(10):
-            ex.spin_once(timeout_sec=0.05)
-        assert not got_result[1].success
-        assert "path.joint_names[1] 'elbow' is not a joint of the model" in got_result[1].message
-        assert len(got_traj) == 1
-    finally:
-        ex.shutdown()
-        n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        result = probe.send(path_msg(['joint1', 'elbow'], ARM_PATHS['bend']))
+        assert not result.success
+        assert "path.joint_names[1] 'elbow' is not a joint of the model" in result.message
+        assert len(probe.trajectories) == 1
 
 
 BAD_REQUESTS = [

@@ -8,15 +8,13 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from te_planner.client import PlanClient, path_msg
-from te_planner_interfaces.msg import PlanResult
 
 from conftest import ARM_PATHS
-from ros_helpers import isolate_ros, node_fixture
-from test_node import _get, _set, check_contract
+from ros_helpers import TopicProbe, node_fixture
+from test_node import _get, _set
 
 from rcl_interfaces.msg import ParameterType
 
@@ -52,36 +50,12 @@ def _topic_messages():
 
 
 def test_bad_topic_messages_are_answered_on_result(node):
-    isolate_ros()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    n = rclpy.create_node('bad_topic_tester', context=ctx)
-    results, trajs = [], []
-    n.create_subscription(PlanResult, '/te_planner/result', results.append, 50)
-    n.create_subscription(JointTrajectory, '/te_planner/trajectory', trajs.append, 50)
-    pub = n.create_publisher(JointTrajectory, '/te_planner/waypoints', 50)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(n)
-    try:
-        deadline = time.monotonic() + 20
-        while pub.get_subscription_count() == 0 or n.count_publishers('/te_planner/result') == 0:
-            ex.spin_once(timeout_sec=0.1)
-            assert time.monotonic() < deadline
-        time.sleep(0.5)
+    with TopicProbe('bad_topic_tester') as probe:
         for msg, text in _topic_messages():
-            before = len(results)
-            pub.publish(msg)
-            deadline = time.monotonic() + 20
-            while len(results) == before:
-                ex.spin_once(timeout_sec=0.05)
-                assert time.monotonic() < deadline, f'no result for: {text}'
-            assert not results[-1].success
-            assert text in results[-1].message, results[-1].message
-        assert trajs == []
-    finally:
-        ex.shutdown()
-        n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+            result = probe.send(msg)
+            assert not result.success
+            assert text in result.message, result.message
+        assert probe.trajectories == []
 
 
 def test_consecutive_duplicate_waypoints_are_dropped(client):

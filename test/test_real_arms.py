@@ -9,7 +9,7 @@ import pytest
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
-from te_planner.planner import Planner, PlannerSettings
+from te_planner.planner import Planner
 
 from conftest import ARM_PATHS, direct_converged
 

@@ -83,6 +83,12 @@ class PlanResult:
     diagnostics: dict = field(default_factory=dict)
 
 
+def _check_deadline(deadline, settings, stage):
+    if deadline is not None and time.monotonic() > deadline:
+        raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out after '
+                            f'{stage}')
+
+
 def _fmt(x):
     return f'{x:.6g}'
 
@@ -194,8 +200,10 @@ class Planner:
         deadline = start + settings.planning_timeout if settings.planning_timeout > 0 else None
         path = JointPath(W)
         pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
+        _check_deadline(deadline, settings, 'the path dynamics')
         self._check_feasible(model, path, pd, kept)
         topp = solve_time_optimal(path, pd)
+        _check_deadline(deadline, settings, 'the time-optimal baseline')
         if topp is None:
             raise PlanningError('no motion along this path respects the torque and velocity '
                                 'limits (TOPP-RA: not controllable)')

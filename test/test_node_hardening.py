@@ -117,6 +117,7 @@ def test_plan_cut_by_the_time_budget(client):
         assert not r.success and 'planning_timeout (0.001 s) ran out' in r.message
         r = client.plan(NAMES, ARM_PATHS['s_curve'], 0.1, 'direct')
         assert not r.success and 'planning_timeout (0.001 s) ran out' in r.message
+        assert r.planning_time < 0.2     # stages are not interrupted, but checked in between
     finally:
         assert _set(client, 'planning_timeout', 10.0, ParameterType.PARAMETER_DOUBLE).successful
     assert client.plan(NAMES, ARM_PATHS['s_curve'], 0.1, 'pmp').success

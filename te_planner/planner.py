@@ -260,19 +260,19 @@ class Planner:
                     shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)
-        x_vel = pd.x_max_velocity()
-        if np.isfinite(x_vel).any():
-            _, sd, _ = sol.motion.state(sol.motion.t)
-            x_lim = np.interp(sol.motion.y[:, 0], pd.s, x_vel)
-            over = sd ** 2 > x_lim * (1 + settings.tolerance)
-            if over.any():
-                k = int(np.argmax(over))
-                notes.append(f'the pmp motion exceeds a joint velocity limit at s = '
-                             f'{sol.motion.y[k, 0]:.3f} (velocity limits are state '
-                             'constraints the shooting does not handle); answered by direct')
-                for key in ('shooting', 'shooting_residual', 'max_abs_H', 'shots', 'arcs'):
-                    diag.pop(key)
-                return self._direct(pd, eps, diag, deadline, settings), 'direct'
+        # velocity limits are state constraints the shooting does not handle: when its
+        # motion breaks one (checked on the exact path tangent), direct answers
+        s, sd = sol.motion.y[:, 0], sol.motion.y[:, 1]
+        ratio = np.max(np.abs(path(s, 1)) * sd[:, None] / model.velocity_limits, axis=1)
+        over = ratio > 1 + settings.tolerance
+        if pd.v_max is not None and over.any():
+            k = int(np.argmax(over))
+            notes.append(f'the pmp motion exceeds a joint velocity limit at s = {s[k]:.3f} '
+                         f'(by {ratio[k] - 1:.1e}; velocity limits are state constraints the '
+                         'shooting does not handle); answered by direct')
+            for key in ('shooting', 'shooting_residual', 'max_abs_H', 'shots', 'arcs'):
+                diag.pop(key)
+            return self._direct(pd, eps, diag, deadline, settings), 'direct'
         return sol.motion, 'pmp'
 
     @staticmethod

@@ -39,6 +39,10 @@ class PlanningError(ValueError):
     """A request that cannot be planned; the message says which field and value."""
 
 
+class _VelocityLimitActive(Exception):
+    """The seed of multiple shooting rides a velocity limit (args: s where it starts)."""
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
     """
@@ -245,11 +249,21 @@ class Planner:
     def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):
         def seed():  # a coarse direct solution seeds multiple shooting
             coarse = compute_path_dynamics(model, path, path.grid(SEED_GRID_POINTS))
-            return solve_direct(coarse, eps, deadline)
+            motion = solve_direct(coarse, eps, deadline)
+            x_vel = coarse.x_max_velocity()
+            riding = motion.x >= (1 - 1e-3) * x_vel
+            if riding.any():  # the optimum rides a velocity limit: shooting cannot help
+                raise _VelocityLimitActive(float(coarse.s[np.argmax(riding)]))
+            return motion
 
         try:
             sol = solve_pmp(pd, eps, topp.duration, n_steps=settings.pmp_steps,
                             deadline=deadline, tol=settings.tolerance, seed=seed)
+        except _VelocityLimitActive as exc:
+            notes.append(f'single shooting failed and the optimum rides a joint velocity limit '
+                         f'from s = {exc.args[0]:.3f} (velocity limits are state constraints '
+                         'the shooting does not handle); answered by direct')
+            return self._direct(pd, eps, diag, deadline, settings), 'direct'
         except PlanningTimeout:
             raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
                                 'before the PMP shooting converged') from None

@@ -174,6 +174,7 @@ class TePlannerNode(Node):
         warm_up()  # load the compiled integrator now, not in the first request
         self._lock = threading.Lock()         # guards _values and _planner swaps
         self._plan_lock = threading.Lock()    # one plan at a time (pinocchio data is shared)
+        self._staged = None                   # values accepted by _on_set, applied by _post_set
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
 
@@ -233,7 +234,7 @@ class TePlannerNode(Node):
         return SetParametersResult(successful=True)
 
     def _post_set(self, params):
-        values = getattr(self, '_staged', None)
+        values = self._staged
         if values is None:
             return
         model = values.pop('_model', None)

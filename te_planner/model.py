@@ -158,9 +158,15 @@ class RobotModel:
 
         hold = dict(hold_positions or {})
         self._hold_request = hold
-        for name in hold:
+        for name, value in hold.items():
             if name not in by_name:
                 raise ModelError(f'hold_positions names {name!r}, which is not a movable joint')
+            j = by_name[name]
+            lo = -np.inf if j.continuous else pin_model.lowerPositionLimit[j.idx_q]
+            hi = np.inf if j.continuous else pin_model.upperPositionLimit[j.idx_q]
+            if not lo <= float(value) <= hi:
+                raise ModelError(f'hold_positions[{name!r}] = {value} is outside the joint '
+                                 f'limits [{lo}, {hi}]')
         self.hold_positions = {}
         self._q0 = pin.neutral(pin_model)
         for j in all_joints:
@@ -170,11 +176,7 @@ class RobotModel:
             if not j.continuous:
                 lo = pin_model.lowerPositionLimit[j.idx_q]
                 hi = pin_model.upperPositionLimit[j.idx_q]
-                if not lo <= value <= hi:
-                    if j.name in hold:
-                        raise ModelError(
-                            f'hold_positions[{j.name!r}] = {value} is outside the joint limits '
-                            f'[{lo}, {hi}]')
+                if not lo <= value <= hi:   # the default 0 outside the limits: mid-range
                     value = 0.5 * (lo + hi)
             self.hold_positions[j.name] = value
             self._set_angle(self._q0, j, value)

@@ -326,7 +326,9 @@ def main(args=None):
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ModelError as exc:
+    except (ModelError, rclpy.exceptions.ParameterException) as exc:
+        # a bad parameter (ours, or one rclpy rejects by type or range): say which, no
+        # traceback
         print(f'te_planner: cannot start: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2

@@ -207,6 +207,14 @@ def test_bad_start_parameter_stops_with_a_message():
     out = _run_node(['-p', 'urdf_file:=/nonexistent/robot.urdf'])
     assert out.returncode == 2 and "urdf_file '/nonexistent/robot.urdf' cannot be read" in \
         out.stderr and 'Traceback' not in out.stderr
+    for arg, text in [('sample_period:=0.0', 'Parameter sample_period out of range'),
+                      ('torque_limits:=[30,15]', "expecting type 'DOUBLE_ARRAY'"),
+                      ('torque_limits:=[-1.0,2.0]', "torque_limits of joint 'joint1' is -1.0"),
+                      ('hold_positions:=[9.0,0.0]',
+                       "hold_positions['joint1'] = 9.0 is outside the joint limits")]:
+        out = _run_node(['-p', arg])
+        assert out.returncode == 2 and text in out.stderr, (arg, out.stderr)
+        assert 'Traceback' not in out.stderr
 
 
 def test_params_file_and_sigterm(tmp_path):

@@ -100,6 +100,30 @@ def initial_costate(pd, eps2):
     return lam2, u0, (lo, hi)
 
 
+_NO_RECORD = (np.empty(1), np.empty((1, 5)), np.empty((1, 5)), np.empty(1),
+              np.empty(1, dtype=np.int64), np.empty(1))
+
+
+def _integrate(pd, eps2, s_target, start, dt, max_steps, deadline, record):
+    """
+    One compiled shot from start = (s, sd, lam1, lam2) towards s_target.
+
+    Returns the kernel's result tuple and, with record, the node arrays (t, y, dy, u,
+    arc, H) sized for max_steps. Raises PlanningTimeout past the deadline.
+    """
+    if deadline is not None and time.monotonic() > deadline:
+        raise PlanningTimeout('planning_timeout reached during PMP shooting')
+    if record:
+        size = max_steps + 2
+        rec = (np.empty(size), np.empty((size, 5)), np.empty((size, 5)), np.empty(size),
+               np.empty(size, dtype=np.int64), np.empty(size))
+    else:
+        rec = _NO_RECORD
+    out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, eps2, s_target, pd.breaks, *start, dt,
+                  max_steps, record, *rec)
+    return out, rec
+
+
 class _Shooter:
     """Miss function of lam1(0) at fixed eps^2 and step; counts shots."""
 
@@ -108,22 +132,11 @@ class _Shooter:
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
         self.shots = 0
         self.last = None
-        self._dummy = (np.empty(1), np.empty((1, 5)), np.empty((1, 5)), np.empty(1),
-                       np.empty(1, dtype=np.int64), np.empty(1))
 
     def run(self, lam1, record=False):
-        if self.deadline is not None and time.monotonic() > self.deadline:
-            raise PlanningTimeout('planning_timeout reached during PMP shooting')
-        pd = self.pd
-        if record:
-            size = self.max_steps + 2
-            rec = (np.empty(size), np.empty((size, 5)), np.empty((size, 5)), np.empty(size),
-                   np.empty(size, dtype=np.int64), np.empty(size))
-        else:
-            rec = self._dummy
         self.shots += 1
-        out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, self.eps2, pd.length, pd.breaks, 0.0,
-                      0.0, lam1, self.lam2, self.dt, self.max_steps, record, *rec)
+        out, rec = _integrate(self.pd, self.eps2, self.pd.length, (0.0, 0.0, lam1, self.lam2),
+                              self.dt, self.max_steps, self.deadline, record)
         self.last = out
         return out, rec
 
@@ -291,8 +304,6 @@ class _Segments:
         self.bounds = np.concatenate([[0.0], s_nodes, [pd.length]])
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
         self.shots = 0
-        self._dummy = (np.empty(1), np.empty((1, 5)), np.empty((1, 5)), np.empty(1),
-                       np.empty(1, dtype=np.int64), np.empty(1))
 
     def start(self, i, Z):
         if i == 0:
@@ -301,16 +312,9 @@ class _Segments:
         return self.bounds[i], sd, l1, l2
 
     def run(self, i, z, record=False):
-        if self.deadline is not None and time.monotonic() > self.deadline:
-            raise PlanningTimeout('planning_timeout reached during PMP multiple shooting')
-        pd = self.pd
-        size = self.max_steps + 2
-        rec = (np.empty(size), np.empty((size, 5)), np.empty((size, 5)), np.empty(size),
-               np.empty(size, dtype=np.int64), np.empty(size)) if record else self._dummy
         self.shots += 1
-        out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, self.eps2, self.bounds[i + 1],
-                      pd.breaks, *z, self.dt, self.max_steps, record, *rec)
-        return out, rec
+        return _integrate(self.pd, self.eps2, self.bounds[i + 1], z, self.dt, self.max_steps,
+                          self.deadline, record)
 
     def output(self, i, z):
         """(sd, lam1, lam2) at the segment's end, or the end miss for the last one; None if

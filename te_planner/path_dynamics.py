@@ -30,8 +30,9 @@ class PathDynamics:
 
     s: (N+1,) grid [path units]; q, dq, ddq: (N+1, n) q, q', q'' on the grid;
     m, b, g: (N+1, n); tau_lo, tau_hi: (n,) torque bounds [N m]; v_max: (n,) joint
-    velocity limits or None; coef: (N, 4, 3n) spline coefficients of [m, b, g] in
-    ascending powers of (s - s_k) on interval k; breaks: the interior waypoints'
+    velocity limits or None; coef: (N, 4, 5n) spline coefficients of
+    [m, b, g, q', q''] in ascending powers of (s - s_k) on interval k (exact for
+    q', q''); breaks: the interior waypoints'
     s, where the splines' derivatives may jump.
     """
 
@@ -51,6 +52,11 @@ class PathDynamics:
     @property
     def n(self):
         return self.m.shape[1]
+
+    def velocity_state(self, boundary_joint=-1, detect=False):
+        """The kernel's vst: [v_1..v_n (inf: none), boundary joint, detect crossings]."""
+        v = np.full(self.n, np.inf) if self.v_max is None else np.asarray(self.v_max, float)
+        return np.concatenate([v, [float(boundary_joint), 1.0 if detect else 0.0]])
 
     @property
     def length(self):
@@ -72,10 +78,10 @@ class PathDynamics:
         c = self.coef[k]
         val = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
         n = self.n
-        out = [val[:, :n], val[:, n:2 * n], val[:, 2 * n:]]
+        out = [val[:, :n], val[:, n:2 * n], val[:, 2 * n:3 * n]]
         if derivative:
             der = c[:, 1] + d * (2 * c[:, 2] + 3 * d * c[:, 3])
-            out += [der[:, :n], der[:, n:2 * n], der[:, 2 * n:]]
+            out += [der[:, :n], der[:, n:2 * n], der[:, 2 * n:3 * n]]
         return out
 
     def x_max_velocity(self):
@@ -148,7 +154,7 @@ def compute_path_dynamics(model, path, s_grid, velocity_limits=True):
     g = np.array([model.rnea(q[k], zero, zero) for k in range(len(s))])
     m = np.array([model.rnea(q[k], zero, dq[k]) for k in range(len(s))]) - g
     b = np.array([model.rnea(q[k], dq[k], ddq[k]) for k in range(len(s))]) - g
-    coef = _segment_splines(s, path.knots, np.hstack([m, b, g]))
+    coef = _segment_splines(s, path.knots, np.hstack([m, b, g, dq, ddq]))
     return PathDynamics(s=s, q=q, dq=dq, ddq=ddq, m=m, b=b, g=g,
                         tau_lo=-model.torque_limits.copy(), tau_hi=model.torque_limits.copy(),
                         v_max=model.velocity_limits.copy() if velocity_limits else None,

@@ -27,7 +27,7 @@ from .direct import DirectFailure, solve_direct
 from .model import ModelError
 from .path import JointPath
 from .path_dynamics import compute_path_dynamics
-from .pmp import PlanningTimeout, PmpFailure, solve_pmp
+from .pmp import PlanningTimeout, PmpFailure, solve_pmp, solve_pmp_velocity
 from .sampling import sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
@@ -41,6 +41,7 @@ class PlanningError(ValueError):
 
 class _VelocityLimitActive(Exception):
     """The seed of multiple shooting rides a velocity limit (args: s where it starts)."""
+
 
 
 @dataclass(frozen=True)
@@ -247,23 +248,31 @@ class Planner:
 
     # ---------------------------------------------------------------- methods
     def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):
+        """
+        Shooting without velocity limits first; if its motion breaks one (or its seed
+        rides one), shooting with velocity boundary arcs; direct when shooting fails.
+        """
         def seed():  # a coarse direct solution seeds multiple shooting
             coarse = compute_path_dynamics(model, path, path.grid(SEED_GRID_POINTS))
             motion = solve_direct(coarse, eps, deadline)
-            x_vel = coarse.x_max_velocity()
-            riding = motion.x >= (1 - 1e-3) * x_vel
-            if riding.any():  # the optimum rides a velocity limit: shooting cannot help
+            riding = motion.x >= (1 - 1e-3) * coarse.x_max_velocity()
+            if riding.any():  # the optimum rides a velocity limit
                 raise _VelocityLimitActive(float(coarse.s[np.argmax(riding)]))
             return motion
 
+        kw = dict(n_steps=settings.pmp_steps, deadline=deadline, tol=settings.tolerance)
         try:
-            sol = solve_pmp(pd, eps, topp.duration, n_steps=settings.pmp_steps,
-                            deadline=deadline, tol=settings.tolerance, seed=seed)
-        except _VelocityLimitActive as exc:
-            notes.append(f'single shooting failed and the optimum rides a joint velocity limit '
-                         f'from s = {exc.args[0]:.3f} (velocity limits are state constraints '
-                         'the shooting does not handle); answered by direct')
-            return self._direct(pd, eps, diag, deadline, settings), 'direct'
+            try:
+                sol = solve_pmp(pd, eps, topp.duration, seed=seed, **kw)
+                over = self._velocity_excess(model, path, pd, sol, settings)
+            except _VelocityLimitActive as exc:
+                sol, over = None, exc.args[0]
+            if over is not None:
+                notes.append(f'velocity limit active from s = {over:.3f}: shooting with '
+                             'velocity boundary arcs')
+                sol = solve_pmp_velocity(pd, eps, topp.duration, **kw)
+                if self._velocity_excess(model, path, pd, sol, settings) is not None:
+                    raise PmpFailure('the velocity-arc motion still breaks a velocity limit')
         except PlanningTimeout:
             raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
                                 'before the PMP shooting converged') from None
@@ -274,20 +283,17 @@ class Planner:
                     shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)
-        # velocity limits are state constraints the shooting does not handle: when its
-        # motion breaks one (checked on the exact path tangent), direct answers
+        return sol.motion, 'pmp'
+
+    @staticmethod
+    def _velocity_excess(model, path, pd, sol, settings):
+        """s where the shot's motion first breaks a velocity limit (exact tangent), or None."""
+        if pd.v_max is None:
+            return None
         s, sd = sol.motion.y[:, 0], sol.motion.y[:, 1]
         ratio = np.max(np.abs(path(s, 1)) * sd[:, None] / model.velocity_limits, axis=1)
         over = ratio > 1 + settings.tolerance
-        if pd.v_max is not None and over.any():
-            k = int(np.argmax(over))
-            notes.append(f'the pmp motion exceeds a joint velocity limit at s = {s[k]:.3f} '
-                         f'(by {ratio[k] - 1:.1e}; velocity limits are state constraints the '
-                         'shooting does not handle); answered by direct')
-            for key in ('shooting', 'shooting_residual', 'max_abs_H', 'shots', 'arcs'):
-                diag.pop(key)
-            return self._direct(pd, eps, diag, deadline, settings), 'direct'
-        return sol.motion, 'pmp'
+        return float(s[np.argmax(over)]) if over.any() else None
 
     @staticmethod
     def _direct(pd, eps, diag, deadline, settings):

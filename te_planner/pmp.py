@@ -32,7 +32,8 @@ from scipy.optimize import brentq
 from . import pmp_kernel as K
 from .sampling import ShotMotion
 
-ARC_NAMES = {K.INTERIOR: 'interior', K.UPPER: 'upper', K.LOWER: 'lower'}
+ARC_NAMES = {K.INTERIOR: 'interior', K.UPPER: 'upper', K.LOWER: 'lower',
+             K.VELOCITY: 'velocity'}
 
 
 class PmpFailure(RuntimeError):
@@ -104,7 +105,7 @@ _NO_RECORD = (np.empty(1), np.empty((1, 5)), np.empty((1, 5)), np.empty(1),
               np.empty(1, dtype=np.int64), np.empty(1))
 
 
-def _integrate(pd, eps2, s_target, start, dt, max_steps, deadline, record):
+def _integrate(pd, eps2, s_target, start, dt, max_steps, deadline, record, vst=None):
     """
     One compiled shot from start = (s, sd, lam1, lam2) towards s_target.
 
@@ -119,8 +120,10 @@ def _integrate(pd, eps2, s_target, start, dt, max_steps, deadline, record):
                np.empty(size, dtype=np.int64), np.empty(size))
     else:
         rec = _NO_RECORD
-    out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, eps2, s_target, pd.breaks, *start, dt,
-                  max_steps, record, *rec)
+    if vst is None:
+        vst = pd.velocity_state()
+    out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, vst, eps2, s_target, pd.breaks, *start,
+                  dt, max_steps, record, *rec)
     return out, rec
 
 
@@ -429,8 +432,8 @@ def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol, max_iter=
 def _lam1_from_H(pd, eps2, s, sd, lam2):
     """lam1 that makes H = 0 at (s, sd) with lam2 (the control follows from lam2 alone)."""
     one = np.array([s], dtype=float)
-    u, _ = K.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, eps2, one, np.array([sd]),
-                          np.array([lam2]))
+    u, _ = K.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), eps2, one,
+                          np.array([sd]), np.array([lam2]), np.array([-1.0]))
     m, b, g = pd.evaluate(one)
     tau = m[0] * u[0] + b[0] * sd ** 2 + g[0]
     return -(1.0 + eps2 * tau @ tau + lam2 * u[0]) / sd
@@ -530,11 +533,164 @@ def warm_up():
     """Compile (or load from numba's cache) the integrator on a one-joint problem."""
     from .path_dynamics import PathDynamics
     s = np.linspace(0.0, 1.0, 5)
-    coef = np.zeros((4, 4, 3))
-    coef[:, 0, 0] = 1.0  # m = 1, b = g = 0
+    coef = np.zeros((4, 4, 5))
+    coef[:, 0, 0] = 1.0  # m = 1, b = g = 0, q' = 1, q'' = 0
+    coef[:, 0, 3] = 1.0
     ones = np.ones((5, 1))
     pd = PathDynamics(s=s, q=s[:, None], dq=ones, ddq=0 * ones, m=ones, b=0 * ones,
                       g=0 * ones, tau_lo=np.array([-1e3]), tau_hi=np.array([1e3]), v_max=None,
                       coef=coef, breaks=np.array([0.5]))
     sol = solve_pmp(pd, 0.5, 1.0, n_steps=200)
     sol.motion.state(sol.motion.t[:3])
+
+
+def solve_pmp_velocity(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, max_arcs=8):
+    """
+    Time-energy optimal motion whose optimum rides joint velocity limits.
+
+    The velocity limit |q'_i| sd <= v_i is a first-order state constraint. With H
+    strictly convex in u, H continuity at an entry forces a tangential entry
+    (continuous control), and the costates jump there by a free multiplier eta >= 0
+    along grad(sd - V(s)) = (-V', 1). So the motion is built phase by phase, each
+    with one unknown: lam1(0) for the first, eta for each boundary arc. Each unknown
+    is the root of the same miss function as single shooting, a crossing of a velocity
+    limit counting as too fast. If the root stops exactly at s_f, that was the last
+    phase; if it is a jump (the motion stops early on one side, crosses a limit on the
+    other), the non-crossing side touches the limit tangentially where its margin is
+    largest, and the next phase starts on the boundary there.
+    """
+    eps2 = float(eps) ** 2
+    s_f = pd.length
+    lam2_0, _, _ = initial_costate(pd, eps2)
+    t_guess = max(t_ref, _free_time_guess(pd, eps2))
+    dt = t_guess / n_steps
+    max_steps = int(6 * n_steps) + 100
+    v = pd.velocity_state()[:pd.n]
+    parts, start, shots = [], None, 0
+    for phase in range(max_arcs + 1):
+        if phase == 0:
+            def z_of(p):
+                return (0.0, 0.0, p, lam2_0), pd.velocity_state(detect=True)
+            guess, scale = 2.0 * lam2_0 / t_guess, 0.1 * abs(2.0 * lam2_0 / t_guess) + 1e-9
+        else:
+            s_b, sd_b, l1_b, l2_b, joint, dV = start
+
+            def z_of(p, s_b=s_b, sd_b=sd_b, l1_b=l1_b, l2_b=l2_b, joint=joint, dV=dV):
+                return ((s_b, sd_b, l1_b + p * dV, l2_b - p),
+                        pd.velocity_state(boundary_joint=joint, detect=True))
+            guess, scale = 0.0, 1e-3 * (abs(l2_b) + 1e-6)
+
+        def run(p, record=False):
+            nonlocal shots
+            shots += 1
+            z, vst = z_of(p)
+            return _integrate(pd, eps2, s_f, z, dt, max_steps, deadline, record, vst)
+
+        def miss(p):
+            out, _ = run(p)
+            status, _, _, s_end, sd_end, u_end = out[:6]
+            if not np.all(np.isfinite(out[2:8])):
+                raise PmpFailure(f'phase {phase}: a non-finite state')
+            if status == K.STOPPED:
+                return (s_end - s_f) / s_f
+            if status == K.PASSED_END:
+                return sd_end ** 2 / (2.0 * -u_end * s_f) if u_end < 0 else 1.0 + sd_end
+            if status in (K.VEL_CROSSED, K.ABOVE_MVC):
+                return 1.0
+            if status == K.OUT_OF_STEPS:
+                return (s_end - s_f) / s_f - 1.0
+            raise PmpFailure(f'phase {phase}: the motion cannot start (status {status})')
+
+        if phase == 0:
+            a, b = _bracket(miss, guess, scale)
+        else:
+            if miss(0.0) >= 0:
+                raise PmpFailure(f'phase {phase}: leaving the boundary at once already '
+                                 'overshoots')
+            a, b, step = 0.0, scale, scale
+            for _ in range(80):
+                if miss(b) > 0:
+                    break
+                a, b, step = b, b + 2 * step, 2 * step
+            else:
+                raise PmpFailure(f'phase {phase}: no eta brings the motion to the end')
+        p = brentq(miss, a, b, xtol=1e-15 * max(1.0, abs(a)), rtol=1e-15, maxiter=300) \
+            if a != b else a
+        out, rec = run(p, record=True)
+        status, nodes, t_end, s_end, sd_end = out[:5]
+        res = max(abs(s_end - s_f) / s_f, sd_end * t_end / s_f)
+        t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
+        joint = -1 if phase == 0 else start[4]
+        if status in (K.STOPPED, K.PASSED_END) and res <= tol:
+            parts.append((t, y, dy, u, arc, H, joint))
+            break
+        # a jump: narrow it by bisection, keep the side that stays below every limit and
+        # cut it at its closest approach
+        for _ in range(200):
+            mid = 0.5 * (a + b)
+            if mid <= a or mid >= b:
+                break
+            if miss(mid) < 0:
+                a = mid
+            else:
+                b = mid
+        out, rec = run(a, record=True)
+        nodes = out[1]
+        t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
+        dq = np.abs(pd_dq(pd, y[:, 0]))
+        margin = dq * y[:, 1:2] / v[None, :]
+        if phase > 0:
+            margin[arc == K.VELOCITY] = 0.0     # the arc being ridden is not a new touch
+        k = int(np.argmax(np.max(margin, axis=1)))
+        i = int(np.argmax(margin[k]))
+        if margin[k, i] < 1 - 1e-3 or k == 0 or k == nodes - 1:
+            raise PmpFailure(f'phase {phase}: the root is a jump of the miss function, but '
+                             f'not a tangential touch of a velocity limit (margin '
+                             f'{margin[k, i]:.4f})')
+        parts.append((t[:k + 1], y[:k + 1], dy[:k + 1], u[:k + 1], arc[:k + 1], H[:k + 1],
+                      joint))
+        s_k = y[k, 0]
+        dq_k, ddq_k = pd_dq(pd, np.array([s_k]))[0, i], pd_ddq(pd, np.array([s_k]))[0, i]
+        sd_k = v[i] / abs(dq_k)
+        dV = -v[i] * np.sign(dq_k) * ddq_k / dq_k ** 2
+        start = (s_k, sd_k, y[k, 2], y[k, 3], i, dV)
+    else:
+        raise PmpFailure(f'more than {max_arcs} velocity boundary arcs')
+    # join the phases
+    T, Y, DY, U, A, HH, BJ = [], [], [], [], [], [], []
+    t0, E0 = 0.0, 0.0
+    for n_part, (t, y, dy, u, arc, H, joint) in enumerate(parts):
+        first = 0 if n_part == 0 else 1
+        y = y.copy()
+        y[:, 4] += E0
+        T.append(t[first:] + t0)
+        Y.append(y[first:])
+        DY.append(dy[first:])
+        U.append(u[first:])
+        A.append(arc[first:])
+        HH.append(H[first:])
+        BJ.append(np.where(arc[first:] == K.VELOCITY, joint, -1))
+        t0, E0 = T[-1][-1], Y[-1][-1, 4]
+    t, y, dy, u, arc, H, bj = (np.concatenate(x) for x in (T, Y, DY, U, A, HH, BJ))
+    y[-1, 1] = 0.0
+    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bj)
+    return PmpSolution(motion=motion, lam1=float(parts[0][1][0, 2]), lam2=lam2_0,
+                       residual_s=abs(s_end - s_f), residual_sd=sd_end,
+                       max_abs_H=float(np.max(np.abs(H))), shots=shots,
+                       method=f'velocity-arc shooting ({len(parts)} phases)')
+
+
+def pd_dq(pd, s):
+    """q'(s) (K, n) from the path-dynamics splines (exact: q' is quadratic per segment)."""
+    k = pd.interval(s)
+    d = (s - pd.s[k])[:, None]
+    c = pd.coef[k][:, :, 3 * pd.n:4 * pd.n]
+    return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
+
+
+def pd_ddq(pd, s):
+    """q''(s) (K, n) from the path-dynamics splines."""
+    k = pd.interval(s)
+    d = (s - pd.s[k])[:, None]
+    c = pd.coef[k][:, :, 4 * pd.n:5 * pd.n]
+    return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))

@@ -16,7 +16,16 @@ The control is the minimiser of H clipped to the torque bounds
 [u_lo(s, sd), u_hi(s, sd)]; on a bound arc u = u_bound(s, sd) and the costate
 equations take the total derivative of H with u_bound substituted (this is
 what the multiplier terms add). m, b, g come from the per-segment cubic splines
-of :class:`te_planner.path_dynamics.PathDynamics` (coef (N, 4, 3n)).
+of :class:`te_planner.path_dynamics.PathDynamics` (coef (N, 4, 5n): m, b, g, and
+dq = q'(s), ddq = q''(s) for the velocity limits).
+
+Velocity limits |dq_i| sd <= v_i (a first-order state constraint) enter through
+vst = [v_1..v_n, b, mode]: with mode 1 a shot stops with VEL_CROSSED when it
+crosses a limit; with b >= 0 the shot starts on joint b's boundary sd = V_b(s) =
+v_b / |dq_b(s)| and rides it (u = dV_b/ds sd, with the same costate terms as a
+torque bound) until the interior control drops below the boundary one.
+:mod:`te_planner.pmp` strings such arcs together (tangential entries, a costate
+jump at each entry).
 
 Everything here is called from :mod:`te_planner.pmp`; nothing here allocates
 per step.
@@ -33,12 +42,15 @@ INADMISSIBLE = 9
 
 NSUB = 32          # sub-steps of a step in which the control law switches
 
+VELOCITY = 2       # arc code: on a velocity boundary
+
 # shot status codes
 STOPPED = 0        # sd came back to 0 at s_end <= s_f
 PASSED_END = 1     # reached s_f with sd_end > 0
 ABOVE_MVC = 2      # left the admissible region (no control satisfies the torque limits)
 OUT_OF_STEPS = 3   # still moving after max_steps
 BAD_START = 4      # the optimal control at rest does not move forward
+VEL_CROSSED = 5    # crossed a joint velocity limit (vst mode 1)
 
 
 @njit(cache=True)
@@ -57,7 +69,25 @@ def locate(grid, s, k, kmax):
 
 
 @njit(cache=True)
-def control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der, tau):
+def velocity_margin(grid, coef, vst, s, sd, k):
+    """max_i sd |dq_i(s)| / v_i - 1 (> 0: above a velocity limit)."""
+    n = coef.shape[2] // 5
+    k = locate(grid, s, k, grid.shape[0] - 2)
+    d = s - grid[k]
+    worst = -np.inf
+    for i in range(n):
+        if np.isfinite(vst[i]):
+            worst = max(worst, sd * abs(_column(coef, k, 3 * n + i, d)) / vst[i] - 1.0)
+    return worst
+
+
+@njit(cache=True)
+def _column(coef, k, c, d):
+    return coef[k, 0, c] + d * (coef[k, 1, c] + d * (coef[k, 2, c] + d * coef[k, 3, c]))
+
+
+@njit(cache=True)
+def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, der, tau):
     """
     Optimal control at (s, sd, lam2); fills val/der ([m, b, g] and s-derivatives), tau.
 
@@ -68,7 +98,9 @@ def control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der, ta
     n = tau_lo.shape[0]
     k = locate(grid, s, k, kmax)
     d = s - grid[k]
-    for c in range(3 * n):
+    bj = int(vst[n])
+    ncol = 5 * n if bj >= 0 else 3 * n
+    for c in range(ncol):
         c0 = coef[k, 0, c]
         c1 = coef[k, 1, c]
         c2 = coef[k, 2, c]
@@ -104,6 +136,16 @@ def control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der, ta
         if r_lo > lo:
             lo = r_lo
             j_lo = i
+    if bj >= 0:
+        # riding joint bj's velocity boundary: u = dV/ds sd, while the interior
+        # control would go faster (its multiplier -(dL/du + lam2) >= 0)
+        dqb = val[3 * n + bj]
+        sg = 1.0 if dqb > 0.0 else -1.0
+        ub = -vst[bj] * sg * val[4 * n + bj] / (dqb * dqb) * sd
+        if u_int >= ub and lo <= ub <= hi:
+            for i in range(n):
+                tau[i] = val[i] * ub + val[n + i] * x + val[2 * n + i]
+            return ub, VELOCITY, n + bj, k
     if lo > hi:
         u = 0.5 * (lo + hi)
         arc = INADMISSIBLE
@@ -126,14 +168,14 @@ def control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der, ta
 
 
 @njit(cache=True)
-def rhs(grid, coef, tau_lo, tau_hi, eps2, y, k, kmax, val, der, tau, dy):
+def rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, k, kmax, val, der, tau, dy):
     """Fills dy = dy/dt at y; returns (u, arc, H, k, j), j the joint on its limit or -1."""
     n = tau_lo.shape[0]
     s = y[0]
     sd = y[1]
     lam1 = y[2]
     lam2 = y[3]
-    u, arc, j, k = control(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2, k, kmax, val, der,
+    u, arc, j, k = control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, der,
                            tau)
     x = sd * sd
     dL_ds = 0.0
@@ -157,6 +199,19 @@ def rhs(grid, coef, tau_lo, tau_hi, eps2, y, k, kmax, val, der, tau, dy):
         w = dL_du + lam2
         dL_ds += w * dub_ds
         dL_dsd += w * dub_dsd
+    elif arc == VELOCITY:
+        # u = dV/ds sd with V = v / |dq|: dV/ds = -v sg ddq / dq^2,
+        # d2V/ds2 = -v sg (dddq dq - 2 ddq^2) / dq^3
+        i = j - n
+        dq = val[3 * n + i]
+        ddq = val[4 * n + i]
+        dddq = der[4 * n + i]
+        sg = 1.0 if dq > 0.0 else -1.0
+        dV = -vst[i] * sg * ddq / (dq * dq)
+        ddV = -vst[i] * sg * (dddq * dq - 2.0 * ddq * ddq) / (dq * dq * dq)
+        w = dL_du + lam2
+        dL_ds += w * ddV * sd
+        dL_dsd += w * dV
     dy[0] = sd
     dy[1] = u
     dy[2] = -dL_ds
@@ -167,26 +222,26 @@ def rhs(grid, coef, tau_lo, tau_hi, eps2, y, k, kmax, val, der, tau, dy):
 
 
 @njit(cache=True)
-def _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, k, kmax, val, der, tau, k1, k2, k3, k4, tmp,
+def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1, k2, k3, k4, tmp,
          out):
     """One RK4 step of length h from y (k1 = f(y) given); result in out."""
     m = y.shape[0]
     for i in range(m):
         tmp[i] = y[i] + 0.5 * h * k1[i]
-    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k2)
+    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der, tau, k2)
     for i in range(m):
         tmp[i] = y[i] + 0.5 * h * k2[i]
-    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k3)
+    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der, tau, k3)
     for i in range(m):
         tmp[i] = y[i] + h * k3[i]
-    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, tmp, k, kmax, val, der, tau, k4)
+    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der, tau, k4)
     for i in range(m):
         out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return k
 
 
 @njit(cache=True)
-def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0, dt,
+def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0, dt,
           max_steps, record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
     """
     Integrate from (s0, sd0) with costates (lam1_0, lam2_0) until s_f.
@@ -204,9 +259,12 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
     Returns (status, n_nodes, t_end, s_end, sd_end, u_end, E, max|H|, lam1_end,
     lam2_end).
     """
+    tlo, thi = tau_lo, tau_hi  # short names for the many calls below
     n = tau_lo.shape[0]
-    val = np.empty(3 * n)
-    der = np.empty(3 * n)
+    vst = vst.copy()          # the boundary joint is cleared when the shot leaves it
+    detect = vst[n + 1] > 0.0
+    val = np.empty(5 * n)
+    der = np.empty(5 * n)
     tau = np.empty(n)
     y = np.zeros(5)
     y[0] = s0
@@ -225,7 +283,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
     kk = 0
     KMAX = grid.shape[0] - 2
     t = 0.0
-    u, arc, H, kk, jj = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+    u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der, tau, k1)
     hmax = abs(H)
     nodes = 0
     if record:
@@ -237,7 +295,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
     nb = np.searchsorted(breaks, s0, side='right')
     break_idx = np.searchsorted(grid, breaks)
     for step in range(max_steps):
-        kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, dt, kk, KMAX, val, der, tau,
+        kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, dt, kk, KMAX, val, der, tau,
                   k1, k2, k3, k4, tmp, yn)
         status = -1
         h = dt
@@ -247,7 +305,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
             kb = break_idx[nb] - 1  # the interval that ends on the waypoint
             h = dt * (target - y[0]) / max(yn[0] - y[0], 1e-300)
             for _ in range(8):
-                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, kb, val, der, tau,
+                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, kb, val, der, tau,
                           k1, k2, k3, k4, tmp, yn)
                 if yn[1] <= 0.0:
                     break
@@ -258,23 +316,23 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
             nb += 1
             if yn[1] <= 0.0:  # stopped before the waypoint: redo the full step below
                 h = dt
-                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, dt, kk, KMAX, val, der, tau,
+                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, dt, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, yn)
                 nb -= 1
         elif yn[1] > 0.0 and yn[0] < s_f:
             # the control law switches inside the step (interior <-> bound, or another
             # joint's limit becomes the binding one): the right-hand side is only C0 or
             # even C-1 there, so redo the step in NSUB sub-steps to keep the error small
-            _, arc_n, _, kk, j_n = rhs(grid, coef, tau_lo, tau_hi, eps2, yn, kk, KMAX, val, der,
+            _, arc_n, _, kk, j_n = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der,
                                        tau, k2)
             if arc_n != arc or j_n != jj:
                 hs = dt / NSUB
                 for i in range(5):
                     ys[i] = y[i]
                 for _ in range(NSUB):
-                    _, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, ys, kk, KMAX, val,
+                    _, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, ys, kk, KMAX, val,
                                          der, tau, sk1)
-                    kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, ys, hs, kk, KMAX, val, der, tau,
+                    kk = _rk4(grid, coef, tlo, thi, vst, eps2, ys, hs, kk, KMAX, val, der, tau,
                               sk1, k2, k3, k4, tmp, yn)
                     for i in range(5):
                         ys[i] = yn[i]
@@ -282,9 +340,9 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
             # sd crosses zero inside the step: Newton on the sub-step length
             h = dt * y[1] / max(y[1] - yn[1], 1e-300)
             for _ in range(8):
-                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, KMAX, val, der, tau,
+                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, ye)
-                uu, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, eps2, ye, kk, KMAX, val, der,
+                uu, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, ye, kk, KMAX, val, der,
                                       tau, k2)
                 if uu >= 0.0:
                     break
@@ -297,7 +355,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
             # s crosses s_f inside the step
             h = dt * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
             for _ in range(8):
-                kk = _rk4(grid, coef, tau_lo, tau_hi, eps2, y, h, kk, KMAX, val, der, tau,
+                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, ye)
                 if ye[1] <= 0.0:
                     break
@@ -314,7 +372,7 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
                 y[i] = ye[i]
             if status == STOPPED:
                 y[1] = 0.0
-            u, arc, H, kk, jj = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau,
+            u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der, tau,
                                     k1)
             hmax = max(hmax, abs(H))
             if record:
@@ -324,10 +382,16 @@ def shoot(grid, coef, tau_lo, tau_hi, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0
         t += h
         for i in range(5):
             y[i] = yn[i]
-        u, arc, H, kk, jj = rhs(grid, coef, tau_lo, tau_hi, eps2, y, kk, KMAX, val, der, tau, k1)
+        u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der, tau, k1)
         if record:
             _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
         nodes += 1
+        if vst[n] >= 0 and arc != VELOCITY:
+            vst[n] = -1.0       # left the velocity boundary
+            u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val,
+                                    der, tau, k1)
+        if detect and vst[n] < 0 and velocity_margin(grid, coef, vst, y[0], y[1], kk) > 0.0:
+            return VEL_CROSSED, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
         if arc == INADMISSIBLE:
             return ABOVE_MVC, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
         hmax = max(hmax, abs(H))
@@ -346,17 +410,23 @@ def _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, i, t, y, dy, u, arc, H):
 
 
 @njit(cache=True)
-def control_many(grid, coef, tau_lo, tau_hi, eps2, s, sd, lam2):
-    """The optimal control law at K states: arrays (K,) in, u (K,) and arc (K,) out."""
+def control_many(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, bjoint):
+    """
+    The optimal control law at K states: arrays (K,) in, u (K,) and arc (K,) out.
+
+    bjoint (K,): the velocity boundary each state rides (-1: none).
+    """
     n = tau_lo.shape[0]
-    val = np.empty(3 * n)
-    der = np.empty(3 * n)
+    vst = vst.copy()
+    val = np.empty(5 * n)
+    der = np.empty(5 * n)
     tau = np.empty(n)
     K = s.shape[0]
     u = np.empty(K)
     arc = np.empty(K, dtype=np.int64)
     k = 0
     for i in range(K):
-        u[i], arc[i], _, k = control(grid, coef, tau_lo, tau_hi, eps2, s[i], sd[i], lam2[i], k,
-                                     grid.shape[0], val, der, tau)
+        vst[n] = bjoint[i]
+        u[i], arc[i], _, k = control(grid, coef, tau_lo, tau_hi, vst, eps2, s[i], sd[i],
+                                     lam2[i], k, grid.shape[0], val, der, tau)
     return u, arc

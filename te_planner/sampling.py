@@ -88,14 +88,18 @@ class ShotMotion:
     H: np.ndarray
     pd: object
     eps2: float
+    bjoint: np.ndarray = None    # (K,) velocity boundary joint ridden at each node, -1: none
 
     @property
     def duration(self):
         return float(self.t[-1])
 
-    def _hermite(self, t, col):
+    def _node(self, t):
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        k = np.clip(np.searchsorted(self.t, t, side='right') - 1, 0, len(self.t) - 2)
+        return t, np.clip(np.searchsorted(self.t, t, side='right') - 1, 0, len(self.t) - 2)
+
+    def _hermite(self, t, col):
+        t, k = self._node(t)
         h = self.t[k + 1] - self.t[k]
         r = (t - self.t[k]) / h
         y0, y1 = self.y[k, col], self.y[k + 1, col]
@@ -110,8 +114,10 @@ class ShotMotion:
         sd = np.maximum(self._hermite(t, 1), 0.0)
         lam2 = self._hermite(t, 3)
         pd = self.pd
-        u, _ = pmp_kernel.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, self.eps2, s, sd,
-                                       lam2)
+        _, k = self._node(t)
+        bj = np.full(len(k), -1.0) if self.bjoint is None else self.bjoint[k].astype(float)
+        u, _ = pmp_kernel.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi,
+                                       pd.velocity_state(), self.eps2, s, sd, lam2, bj)
         return s, sd, u
 
     def energy(self, pd=None):

@@ -103,19 +103,26 @@ def test_zero_inertia_point_against_direct(arm):
         assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + 1e-6
 
 
-def test_active_velocity_limit_is_handed_to_direct(arm):
+@pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),
+                                         ('s_curve', 1e-3)])
+def test_active_velocity_limit_against_direct(arm, name, eps2):
+    """Velocity boundary arcs in the shooting: the optimum rides the limit, as direct's does."""
     slow = RobotModel.builtin(velocity_limits=[2.0, 2.0])
-    w = ARM_PATHS['bend']
-    r = Planner(slow).plan(['joint1', 'joint2'], w, 0.01, 'pmp')
-    assert r.success and r.method == 'direct'
-    assert 'exceeds a joint velocity limit' in r.message and 'answered by direct' in r.message
-    # the limit holds at the grid points; between them sd^2 is linear in s, so within 1e-5
-    assert np.max(np.abs(r.trajectory.qd)) <= 2.0 * (1 + 1e-5)
-    assert np.max(np.abs(r.trajectory.qd)) > 1.99      # the limit is active
-    costs, limit, _ = direct_converged(slow, w, 1e-4)
-    assert abs(r.cost / limit - 1) < 1e-4
+    w = ARM_PATHS[name]
+    r = Planner(slow).plan(['joint1', 'joint2'], w, eps2 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    assert 'velocity-arc shooting' in r.message and 'velocity [' in r.message
+    qd = np.abs(r.trajectory.qd)
+    assert np.max(qd) <= 2.0 * (1 + 1e-6) and np.max(qd) > 1.999     # active, and kept
+    assert r.diagnostics['max_abs_H'] < 1e-4
+    costs, limit, _ = direct_converged(slow, w, eps2)
+    # (direct holds the velocity limit at its grid points only, so it may come out a hair
+    # below the optimum here: no 'above' check)
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
+    assert abs(r.cost / costs[-1] - 1) < 1e-4
     # without the limit the optimum is faster
-    assert Planner(arm).plan(['joint1', 'joint2'], w, 0.01, 'pmp').motion_time < r.motion_time
+    assert Planner(arm).plan(['joint1', 'joint2'], w, eps2 ** 0.5, 'pmp').motion_time < \
+        r.motion_time
 
 
 def test_gravity_beyond_a_torque_limit_is_a_result(panda):

@@ -7,9 +7,9 @@ time-optimal motion (always: it is the baseline reported with every answer and
 the time scale of the shooting), then the motion of the method asked for:
 
 - ``toppra``: the time-optimal motion (also whenever eps = 0);
-- ``pmp``: Pontryagin shooting (:mod:`te_planner.pmp`); if it fails, or its
-  motion breaks a joint velocity limit (a state constraint the shooting does not
-  handle), the answer comes from ``direct`` and says so;
+- ``pmp``: Pontryagin shooting (:mod:`te_planner.pmp`), redone with velocity
+  boundary arcs when its motion breaks a joint velocity limit; if shooting fails
+  the answer comes from ``direct`` and says so;
 - ``direct``: the convex transcription (:mod:`te_planner.direct`).
 
 It returns a :class:`PlanResult`; infeasible or invalid requests are results

@@ -19,7 +19,9 @@ jump. When a direct attempt fails, the solution is continued in eps from a
 large eps down to the one asked for (the paper's approach), each root seeding
 the next bracket.
 
-The integration itself is compiled (:mod:`te_planner.pmp_kernel`).
+Joint velocity limits are handled by :func:`solve_pmp_velocity` (boundary arcs
+joined phase by phase). The integration itself is compiled
+(:mod:`te_planner.pmp_kernel`).
 """
 
 import time

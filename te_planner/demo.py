@@ -23,7 +23,7 @@ import numpy as np
 
 # The example path (joint space, rad). Figure 1 of the paper gives no numbers, so
 # this is our choice: a bend through three waypoints along which, at small eps,
-# the motion accelerates and brakes on torque limits (joint 1 then joint 2).
+# the motion accelerates and brakes on joint 1's torque limit.
 EXAMPLE_PATH = [[0.0, 0.0], [1.0, 0.5], [1.5, 1.5]]
 JOINTS = ['joint1', 'joint2']
 EPS2 = [1.0, 0.1, 0.01, 0.005, 0.001, 1e-4]

@@ -146,23 +146,38 @@ class _Shooter:
         return out, rec
 
     def miss(self, lam1):
-        (status, _, t_end, s_end, sd_end, u_end, E, _, _, _), _ = self.run(lam1)
-        s_f = self.pd.length
-        if not all(np.isfinite((t_end, s_end, sd_end, u_end, E))):
-            raise PmpFailure(f'the shot from lam1 = {lam1:.6g} produced a non-finite state '
-                             f'(status {status}, s = {s_end:.4g}, sd = {sd_end:.4g})')
-        if status == K.STOPPED:
-            return (s_end - s_f) / s_f
-        if status == K.PASSED_END:
-            if u_end < 0:
-                return sd_end ** 2 / (2.0 * -u_end * s_f)
-            return 1.0 + sd_end
-        if status == K.ABOVE_MVC:
-            return 1.0
-        if status == K.OUT_OF_STEPS:
-            return (s_end - s_f) / s_f - 1.0
-        raise PmpFailure('the optimal control at rest does not move the arm forward '
-                         '(status BAD_START)')
+        out, _ = self.run(lam1)
+        return _end_miss(out, self.pd.length, f'the shot from lam1 = {lam1:.6g}')
+
+
+def _end_miss(out, s_f, what):
+    """
+    The miss function of a shot (the kernel's result tuple) aiming at rest at s_f.
+
+    (s_stop - s_f) / s_f if it stops early; sd_f^2 / (2 |sdd_f| s_f) if it passes s_f
+    decelerating; +1 (too fast) above the maximum velocity curve or across a velocity
+    limit; below -1 if it is still moving after all steps. ``what`` names the shot in
+    the PmpFailure raised for a non-finite state or a start that does not move.
+    """
+    status, _, t_end, s_end, sd_end, u_end, E = out[:7]
+    if not all(np.isfinite((t_end, s_end, sd_end, u_end, E))):
+        raise PmpFailure(f'{what} produced a non-finite state '
+                         f'(status {status}, s = {s_end:.4g}, sd = {sd_end:.4g})')
+    if status == K.STOPPED:
+        return (s_end - s_f) / s_f
+    if status == K.PASSED_END:
+        return sd_end ** 2 / (2.0 * -u_end * s_f) if u_end < 0 else 1.0 + sd_end
+    if status in (K.ABOVE_MVC, K.VEL_CROSSED):
+        return 1.0
+    if status == K.OUT_OF_STEPS:
+        return (s_end - s_f) / s_f - 1.0
+    raise PmpFailure(f'{what}: the optimal control at rest does not move the arm forward '
+                     f'(status {status})')
+
+
+def _end_residual(s_end, sd_end, t_end, s_f):
+    """How far a shot ends from rest at s_f: distance and speed x time, relative to s_f."""
+    return max(abs(s_end - s_f) / s_f, sd_end * t_end / s_f)
 
 
 def _bracket(f, guess, scale, max_expand=60):
@@ -208,8 +223,7 @@ def _shoot_eps(pd, eps2, lam1_guess, t_guess, n_steps, deadline, tol):
     for cand in (lam1, a, b):
         out, rec = shooter.run(cand, record=True)
         status, nodes, t_end, s_end, sd_end, u_end, E, hmax, _, _ = out
-        res_s = abs(s_end - pd.length)
-        res = max(res_s / pd.length, sd_end * t_end / pd.length)
+        res = _end_residual(s_end, sd_end, t_end, pd.length)
         if best is None or res < best[0]:
             best = (res, cand, out, rec)
     shots += shooter.shots
@@ -514,7 +528,7 @@ def _assemble(segs, Z, lam2_0, tol):
         end = out
     t, y, dy, u, arc, H = (np.concatenate([p[k] for p in parts]) for k in range(6))
     status, _, t_end, s_end, sd_end = end[:5]
-    res = max(abs(s_end - pd.length) / pd.length, sd_end * t_end / pd.length)
+    res = _end_residual(s_end, sd_end, t_end, pd.length)
     if res > tol:
         raise PmpFailure(f'multiple shooting ends {s_end - pd.length:+.3g} from the end of the '
                          f'path with speed {sd_end:.3g}')
@@ -589,19 +603,7 @@ def solve_pmp_velocity(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, ma
             return _integrate(pd, eps2, s_f, z, dt, max_steps, deadline, record, vst)
 
         def miss(p):
-            out, _ = run(p)
-            status, _, _, s_end, sd_end, u_end = out[:6]
-            if not np.all(np.isfinite(out[2:8])):
-                raise PmpFailure(f'phase {phase}: a non-finite state')
-            if status == K.STOPPED:
-                return (s_end - s_f) / s_f
-            if status == K.PASSED_END:
-                return sd_end ** 2 / (2.0 * -u_end * s_f) if u_end < 0 else 1.0 + sd_end
-            if status in (K.VEL_CROSSED, K.ABOVE_MVC):
-                return 1.0
-            if status == K.OUT_OF_STEPS:
-                return (s_end - s_f) / s_f - 1.0
-            raise PmpFailure(f'phase {phase}: the motion cannot start (status {status})')
+            return _end_miss(run(p)[0], s_f, f'phase {phase}')
 
         if phase == 0:
             a, b = _bracket(miss, guess, scale)
@@ -620,7 +622,7 @@ def solve_pmp_velocity(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, ma
             if a != b else a
         out, rec = run(p, record=True)
         status, nodes, t_end, s_end, sd_end = out[:5]
-        res = max(abs(s_end - s_f) / s_f, sd_end * t_end / s_f)
+        res = _end_residual(s_end, sd_end, t_end, s_f)
         t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
         joint = -1 if phase == 0 else start[4]
         if status in (K.STOPPED, K.PASSED_END) and res <= tol:

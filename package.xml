@@ -20,7 +20,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>pinocchio</exec_depend>
-  <!-- toppra, cvxpy (+ clarabel), numba and matplotlib come from PyPI: see README -->
+  <!-- toppra, clarabel, numba and matplotlib come from PyPI: see README -->
 
   <test_depend>python3-pytest</test_depend>
 

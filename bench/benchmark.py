@@ -3,7 +3,8 @@ Benchmarks of te_planner, all measured in one run on this machine.
 
 1. Service round trips (the node started as a user does): median wall time of
    toppra, pmp and direct plans for a few paths and eps^2, their costs, and the
-   ratios pmp/toppra and direct/pmp.
+   ratios pmp/toppra and direct/pmp; the built-in arm (a), the Panda from its
+   URDF (b).
 2. Planning cost against the grid size (in-process Planner), N = 100 .. 2000.
 3. Convergence of the direct method with the grid against the pmp cost.
 
@@ -17,13 +18,13 @@ import statistics
 import sys
 import time
 
-import numpy as np
 
 from te_planner.client import PlanClient, start_node, stop_node
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.direct import solve_direct
+from te_planner.examples import panda_sine_waypoints
 from te_planner.planner import Planner, PlannerSettings
 
 ARM_CASES = [
@@ -42,19 +43,21 @@ def _median_call(client, names, w, eps, method, repeats):
     return statistics.median(times), last
 
 
-def service_table(repeats):
+def service_table(title, ros_args, cases, eps2s, repeats):
+    """Median service round trips of toppra, pmp and direct plans on one node."""
     env = os.environ.copy()
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(random.randint(30, 90)))
     os.environ.update(env)
-    proc = start_node([], env=env, stdout=open(os.devnull, 'w'), stderr=open(os.devnull, 'w'))
-    print('\n1. service round trips, built-in arm (median of %d), ms' % repeats)
+    proc = start_node(ros_args, env=env, stdout=open(os.devnull, 'w'),
+                      stderr=open(os.devnull, 'w'))
+    print(f'\n{title} (median of {repeats}), ms')
     print(f'{"case":>12} {"eps^2":>7} {"toppra":>8} {"pmp":>8} {"direct":>8} {"pmp/toppra":>10} '
           f'{"direct/pmp":>10} {"J pmp":>10} {"J direct":>10} {"pmp used":>9}')
     try:
         with PlanClient(wait=60) as client:
-            for name, names, w in ARM_CASES:
-                for eps2 in (0.1, 0.005, 1e-4):
+            for name, names, w in cases:
+                for eps2 in eps2s:
                     eps = eps2 ** 0.5
                     t_to, _ = _median_call(client, names, w, 0.0, 'toppra', repeats)
                     t_pmp, r_pmp = _median_call(client, names, w, eps, 'pmp', repeats)
@@ -66,15 +69,18 @@ def service_table(repeats):
         stop_node(proc)
 
 
+def panda_case():
+    """The Panda (7 arm joints, fingers held) and its 10-waypoint benchmark path."""
+    urdf = example_robot_urdf('panda_description/urdf/panda.urdf')
+    panda = RobotModel.from_urdf_file(urdf)
+    names = panda.joint_names[:7]
+    return urdf, panda, names, panda_sine_waypoints(panda.subset(names))
+
+
 def grid_table():
     print('\n2. planning time [ms] against the grid size (in-process, median of 3)')
     cases = [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2])]
-    panda = RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
-    names = panda.joint_names[:7]
-    sub = panda.subset(names)
-    mid, span = 0.5 * (sub.position_lower + sub.position_upper), \
-        0.5 * (sub.position_upper - sub.position_lower)
-    w = mid + 0.25 * span * np.sin(np.linspace(0, 2, 10)[:, None] * (1 + np.arange(7)))
+    _, panda, names, w = panda_case()
     cases.append(('panda 10 wp', panda, names, w))
     print(f'{"case":>12} {"N":>6} {"toppra":>8} {"pmp":>8} {"pmp/toppra":>10} {"pmp used":>9}')
     for name, model, names, w in cases:
@@ -116,7 +122,12 @@ def main(argv=None):
     p.add_argument('--repeats', type=int, default=7)
     args = p.parse_args(argv)
     print(f'python {sys.version.split()[0]}, {os.cpu_count()} cores')
-    service_table(args.repeats)
+    service_table('1a. service round trips, built-in arm', [], ARM_CASES, (0.1, 0.005, 1e-4),
+                  args.repeats)
+    urdf, _, names, w = panda_case()
+    service_table('1b. service round trips, Panda (gravity, velocity limits)',
+                  ['-p', f'urdf_file:={urdf}'], [('panda 10 wp', names, w.tolist())],
+                  (0.01, 0.005, 0.001), args.repeats)
     grid_table()
     convergence_table()
 

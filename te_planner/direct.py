@@ -16,7 +16,8 @@ the nodes and a constant sdd a_k = (x_k+1 - x_k) / (2 h_k) on each interval:
 with tau_k the torque at the interval's midpoint. x_0 = x_N = 0 are constants,
 not constraints (as a constraint an interior-point solver leaves x_0 at its
 tolerance, a start speed of ~3e-4 that makes the cost come out too low). The
-second-order cone program is solved by Clarabel through cvxpy. The cost
+second-order cone program is assembled here as sparse matrices and solved by
+Clarabel (an interior-point conic solver). The cost
 reported is that of the resulting motion evaluated accurately (exact time per
 interval, Gauss quadrature of the torque), so it converges from above as the
 grid is refined: second order where no torque limit is active (the grid
@@ -25,10 +26,10 @@ limits hold at both ends of each interval with one sdd, as in TOPP-RA).
 """
 
 import time
-import warnings
 
-import cvxpy as cp
+import clarabel
 import numpy as np
+from scipy import sparse
 
 from .sampling import GridMotion
 
@@ -56,81 +57,153 @@ def solve_direct(pd, eps, deadline=None):
     problem is infeasible, the solver fails or runs out of time.
     """
     eps2 = float(eps) ** 2
-    s = pd.s
-    N = len(s) - 1
-    h = np.diff(s)
-    n = pd.n
-    x_in = cp.Variable(N - 1, nonneg=True)
-    zero = cp.Constant(np.zeros(1))
-    X = cp.hstack([zero, x_in, zero])
-    a = cp.multiply(X[1:] - X[:-1], 1.0 / (2.0 * h))
-    # Per interval, in units scaled by h_k so that every variable is O(1):
-    # c_k <= sqrt(x_k); v_k <= (c_k + c_k+1) / 2 (mean speed); w_k v_k >= 1, so
-    # dt_k = h_k w_k at the optimum; e_k v_k >= |tau_k|^2, energy h_k e_k.
-    # All second-order cones (no power cones: Clarabel is more robust on these).
-    c_in = cp.Variable(N - 1, nonneg=True)
-    c_all = cp.hstack([zero, c_in, zero])
-    v = cp.Variable(N, nonneg=True)
-    w = cp.Variable(N, nonneg=True)
-    cons = [
-        cp.SOC(x_in + 1.0, cp.vstack([2.0 * c_in, x_in - 1.0]), axis=0),
-        v <= 0.5 * (c_all[:-1] + c_all[1:]),
-        cp.SOC(w + v, cp.vstack([2.0 * np.ones(N), w - v]), axis=0),
-    ]
-    # Velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
-    # exceed it). Only bounds that can bind are added: far above the torque-limited
-    # speed they would only add large numbers to the problem.
-    x_vel = pd.x_max_velocity()[1:-1]
-    x_torque = pd.max_velocity_curve(velocity_limits=False)[1:-1] ** 2
-    binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque))
-    if binding.size:  # rows scaled to O(1)
-        cons.append(cp.multiply(x_in[binding], 1.0 / x_vel[binding]) <= 1.0)
-    s_mid = 0.5 * (s[:-1] + s[1:])
-    m_mid, b_mid, g_mid = pd.evaluate(s_mid)
-    x_mid = 0.5 * (X[:-1] + X[1:])
-    rows = []
-    tau_scale = _torque_scale(pd, eps2)
-    for j in range(n):
-        sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))  # rows scaled to O(1)
-        for sl in (slice(0, N), slice(1, N + 1)):
-            tau = cp.multiply(sc * pd.m[sl, j], a) + cp.multiply(sc * pd.b[sl, j], X[sl]) \
-                + sc * pd.g[sl, j]
-            cons += [tau <= sc * pd.tau_hi[j], tau >= sc * pd.tau_lo[j]]
-        rows.append((2.0 / tau_scale) * (cp.multiply(m_mid[:, j], a)
-                                         + cp.multiply(b_mid[:, j], x_mid) + g_mid[:, j]))
-    objective = h @ w
-    if eps2 > 0:
-        e = cp.Variable(N, nonneg=True)
-        cons.append(cp.SOC(e + v, cp.vstack(rows + [e - v]), axis=0))
-        objective = objective + eps2 * tau_scale ** 2 * (h @ e)  # e in (tau / tau_scale)^2
-    problem = cp.Problem(cp.Minimize(objective), cons)
-    errors, solved = [], False
+    P, q, A, b, cones, nx = _socp(pd, eps2)
+    errors, solution = [], None
     for options in _CLARABEL_LADDER:
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        for key, value in options.items():
+            setattr(settings, key, value)
         if deadline is not None:
             left = deadline - time.monotonic()
             if left <= 0:
                 errors.append('planning_timeout reached')
                 break
-            options = dict(options, time_limit=left)
-        try:
-            with warnings.catch_warnings():
-                # 'optimal_inaccurate' is kept (and reported); the cost of the motion is
-                # evaluated independently of the solver's objective anyway
-                warnings.simplefilter('ignore', UserWarning)
-                problem.solve(solver=cp.CLARABEL, **options)
-        except cp.error.SolverError as exc:
-            errors.append(str(exc))
-            continue
-        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and x_in.value is not None:
-            solved = True
+            settings.time_limit = left
+        result = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
+        status = str(result.status)
+        if status in _ACCEPTED:
+            solution = result
             break
-        errors.append(f'status {problem.status!r}')
-    if not solved:
+        errors.append(f'status {status}')
+    if solution is None:
         raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
-    x = np.concatenate([[0.0], np.maximum(x_in.value, 0.0), [0.0]])
-    motion = GridMotion(s, x)
-    motion.solver_status = problem.status
+    x = np.concatenate([[0.0], np.maximum(np.asarray(solution.x[:nx]), 0.0), [0.0]])
+    motion = GridMotion(pd.s, x)
+    motion.solver_status = _ACCEPTED[status]
     return motion
+
+
+# Clarabel's statuses kept ('almost solved' is reported: the cost of the motion is
+# evaluated independently of the solver's objective anyway)
+_ACCEPTED = {'Solved': 'optimal', 'AlmostSolved': 'optimal_inaccurate'}
+
+
+class _Rows:
+    """Rows of A z + s = b, s in a cone, collected as sparse triplets."""
+
+    def __init__(self):
+        self.r, self.c, self.v, self.b, self.n = [], [], [], [], 0
+
+    def add(self, count, terms, rhs):
+        """count rows; terms: [(columns (count,), values (count,))]; rhs (count,)."""
+        rows = self.n + np.arange(count)
+        for cols, vals in terms:
+            self.r.append(rows)
+            self.c.append(np.broadcast_to(cols, (count,)))
+            self.v.append(np.broadcast_to(np.asarray(vals, float), (count,)))
+        self.b.append(np.broadcast_to(np.asarray(rhs, float), (count,)))
+        self.n += count
+
+
+def _socp(pd, eps2):
+    """
+    The second-order cone program in Clarabel's form: minimise q.z subject to
+    A z + s = b, s in the cones. z = (x_1..x_N-1, c_1..c_N-1, v, w[, e]).
+    """
+    s = pd.s
+    N = len(s) - 1
+    h = np.diff(s)
+    n = pd.n
+    k_in = np.arange(N - 1)
+    ix, ic = k_in, N - 1 + k_in                         # x_k, c_k (k = 1..N-1)
+    k = np.arange(N)
+    iv, iw, ie = 2 * (N - 1) + k, 2 * (N - 1) + N + k, 2 * (N - 1) + 2 * N + k
+    nz = 2 * (N - 1) + (3 if eps2 > 0 else 2) * N
+    # interval k (nodes k, k+1): x_k = z[k - 1] for 1 <= k <= N-1 (x_0 = x_N = 0);
+    # sdd a_k = (x_k+1 - x_k) / (2 h_k)
+    left, right = k - 1, k                      # columns of x_k and x_k+1 (if interior)
+    has_l, has_r = k >= 1, k <= N - 2
+
+    def node_terms(coef_l, coef_r):
+        """Terms of coef_l * x_k + coef_r * x_k+1 over the intervals k (N rows)."""
+        return [(np.where(has_l, left, 0), np.where(has_l, coef_l, 0.0)),
+                (np.where(has_r, right, 0), np.where(has_r, coef_r, 0.0))]
+
+    lin = _Rows()                               # A z <= b (the nonnegative cone)
+    lin.add(nz, [(np.arange(nz), -1.0)], 0.0)   # every variable >= 0
+    # v_k <= (c_k + c_k+1) / 2
+    lin.add(N, [(iv, 1.0), (np.where(has_l, N - 1 + left, 0), np.where(has_l, -0.5, 0.0)),
+                (np.where(has_r, N - 1 + right, 0), np.where(has_r, -0.5, 0.0))], 0.0)
+    # velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
+    # exceed it); only bounds that can bind: far above the torque-limited speed they
+    # would only add large numbers to the problem
+    x_vel = pd.x_max_velocity()[1:-1]
+    x_torque = pd.max_velocity_curve(velocity_limits=False)[1:-1] ** 2
+    binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque))
+    if binding.size:  # rows scaled to O(1)
+        lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)
+    # torque limits at both ends of every interval, rows scaled to O(1)
+    for j in range(n):
+        sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
+        for node, at_left in ((k, True), (k + 1, False)):
+            m, bb, g = sc * pd.m[node, j], sc * pd.b[node, j], sc * pd.g[node, j]
+            # tau = m (x_k+1 - x_k) / (2 h) + b x_node + g
+            cl = -m / (2 * h) + (bb if at_left else 0.0)
+            cr = m / (2 * h) + (0.0 if at_left else bb)
+            terms = node_terms(cl, cr)
+            lin.add(N, terms, sc * pd.tau_hi[j] - g)
+            lin.add(N, [(c, -v) for c, v in terms], g - sc * pd.tau_lo[j])
+    soc = _Rows()
+    # c_k^2 <= x_k: (x_k + 1, 2 c_k, x_k - 1) in the cone
+    for col_terms, rhs in (([(ix, -1.0)], 1.0), ([(ic, -2.0)], 0.0), ([(ix, -1.0)], -1.0)):
+        soc.add(N - 1, col_terms, rhs)
+    cones = []
+    # w_k v_k >= 1: (w + v, 2, w - v)
+    for col_terms, rhs in (([(iw, -1.0), (iv, -1.0)], 0.0), ([], 2.0),
+                           ([(iw, -1.0), (iv, 1.0)], 0.0)):
+        soc.add(N, col_terms, rhs)
+    q = np.zeros(nz)
+    q[iw] = h
+    if eps2 > 0:
+        # e_k v_k >= |tau_k / tau_scale|^2 with the midpoint torque: (e + v, 2 tau / ts, e - v)
+        ts = _torque_scale(pd, eps2)
+        m_mid, b_mid, g_mid = pd.evaluate(0.5 * (s[:-1] + s[1:]))
+        soc.add(N, [(ie, -1.0), (iv, -1.0)], 0.0)
+        for j in range(n):
+            m, bb, g = (2.0 / ts) * m_mid[:, j], (2.0 / ts) * b_mid[:, j], (2.0 / ts) * g_mid[:, j]
+            cl, cr = -m / (2 * h) + 0.5 * bb, m / (2 * h) + 0.5 * bb
+            soc.add(N, [(c, -v) for c, v in node_terms(cl, cr)], g)
+        soc.add(N, [(ie, -1.0), (iv, 1.0)], 0.0)
+        q[ie] = eps2 * ts ** 2 * h                     # e in (tau / tau_scale)^2
+        groups = [(N - 1, 3), (N, 3), (N, n + 2)]
+    else:
+        groups = [(N - 1, 3), (N, 3)]
+    # the SOC rows were added block by block (one block per cone coordinate); reorder
+    # them cone by cone
+    order, start = [], 0
+    for count, dim in groups:
+        order.append(start + np.arange(dim)[None, :] * count + np.arange(count)[:, None])
+        start += count * dim
+    order = np.concatenate([o.ravel() for o in order])
+    A_lin = _matrix(lin, nz)
+    A_soc = _matrix(soc, nz)[order]
+    b_soc = np.concatenate(soc.b)[order]
+    A = sparse.vstack([A_lin, A_soc]).tocsc()
+    A.eliminate_zeros()    # the placeholders of x_0 = x_N = 0
+    b = np.concatenate([np.concatenate(lin.b), b_soc])
+    cones = [clarabel.NonnegativeConeT(lin.n)]
+    for count, dim in groups:
+        cones += [clarabel.SecondOrderConeT(dim)] * count
+    P = sparse.csc_matrix((nz, nz))
+    return P, q, A, b, cones, N - 1
+
+
+def _matrix(rows, nz):
+    r = np.concatenate(rows.r) if rows.r else np.zeros(0, int)
+    c = np.concatenate(rows.c) if rows.c else np.zeros(0, int)
+    v = np.concatenate(rows.v) if rows.v else np.zeros(0)
+    return sparse.coo_matrix((v, (r, c)), shape=(rows.n, nz)).tocsr()
 
 
 def _torque_scale(pd, eps2):

@@ -27,7 +27,8 @@ from .direct import DirectFailure, solve_direct
 from .model import ModelError
 from .path import JointPath
 from .path_dynamics import compute_path_dynamics
-from .pmp import PlanningTimeout, PmpFailure, solve_pmp, solve_pmp_velocity
+from .pmp import (PlanningTimeout, PmpFailure, seed_arcs, solve_pmp, solve_pmp_arcs,
+                  solve_pmp_velocity)
 from .sampling import sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
@@ -37,11 +38,6 @@ SEED_GRID_POINTS = 150   # grid of the direct solution that seeds multiple shoot
 
 class PlanningError(ValueError):
     """A request that cannot be planned; the message says which field and value."""
-
-
-class _VelocityLimitActive(Exception):
-    """The seed of multiple shooting rides a velocity limit (args: s where it starts)."""
-
 
 
 @dataclass(frozen=True)
@@ -249,34 +245,55 @@ class Planner:
     # ---------------------------------------------------------------- methods
     def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):
         """
-        Shooting without velocity limits first; if its motion breaks one (or its seed
-        rides one), shooting with velocity boundary arcs; direct when shooting fails.
+        Shooting, with velocity boundary arcs where the optimum rides a velocity limit;
+        direct when shooting fails.
+
+        The TOPP-RA profile is pointwise the fastest feasible one, so if it stays below
+        every velocity limit, so does the optimum: then single shooting first
+        (multiple shooting and continuation as its fallbacks). If it reaches one, a
+        coarse direct solution is computed first, and where that rides a limit the
+        motion is found by multiple shooting with those boundary arcs. A shot whose
+        motion still breaks a velocity limit is redone phase by phase
+        (solve_pmp_velocity).
         """
+        cache = {}
+
         def seed():  # a coarse direct solution seeds multiple shooting
-            coarse = compute_path_dynamics(model, path, path.grid(SEED_GRID_POINTS))
-            motion = solve_direct(coarse, eps, deadline)
-            riding = motion.x >= (1 - 1e-3) * coarse.x_max_velocity()
-            if riding.any():  # the optimum rides a velocity limit
-                raise _VelocityLimitActive(float(coarse.s[np.argmax(riding)]))
-            return motion
+            if 'motion' not in cache:
+                coarse = compute_path_dynamics(model, path, path.grid(SEED_GRID_POINTS))
+                cache['motion'] = solve_direct(coarse, eps, deadline)
+            return cache['motion']
 
         kw = dict(n_steps=settings.pmp_steps, deadline=deadline, tol=settings.tolerance)
         try:
-            try:
+            sol = None
+            if pd.v_max is not None and seed_arcs(pd, topp):
+                arcs = seed_arcs(pd, seed())
+                if arcs:
+                    names = ', '.join(sorted({model.joint_names[j] for _, _, j in arcs}))
+                    notes.append(f'velocity limits active ({len(arcs)} arc(s), joints {names}): '
+                                 'multiple shooting with velocity boundary arcs')
+                    try:
+                        sol = solve_pmp_arcs(pd, eps, seed(), **kw)
+                        if self._velocity_excess(model, path, pd, sol, settings) is not None:
+                            raise PmpFailure('its motion breaks a velocity limit outside the '
+                                             "seed's arcs")
+                    except PmpFailure as exc:
+                        notes.append(f'multiple shooting with velocity arcs failed ({exc})')
+                        sol = None
+            if sol is None:
                 sol = solve_pmp(pd, eps, topp.duration, seed=seed, **kw)
-                over = self._velocity_excess(model, path, pd, sol, settings)
-            except _VelocityLimitActive as exc:
-                sol, over = None, exc.args[0]
+            over = self._velocity_excess(model, path, pd, sol, settings)
             if over is not None:
                 notes.append(f'velocity limit active from s = {over:.3f}: shooting with '
-                             'velocity boundary arcs')
+                             'velocity boundary arcs phase by phase')
                 sol = solve_pmp_velocity(pd, eps, topp.duration, **kw)
                 if self._velocity_excess(model, path, pd, sol, settings) is not None:
                     raise PmpFailure('the velocity-arc motion still breaks a velocity limit')
         except PlanningTimeout:
             raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
                                 'before the PMP shooting converged') from None
-        except PmpFailure as exc:
+        except (PmpFailure, DirectFailure) as exc:
             notes.append(f'pmp failed ({exc}); answered by direct')
             return self._direct(pd, eps, diag, deadline, settings), 'direct'
         diag.update(shooting=sol.method,

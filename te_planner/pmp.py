@@ -241,7 +241,7 @@ def _shoot_eps(pd, eps2, lam1_guess, t_guess, n_steps, deadline, tol):
 
 
 def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuation_factor=0.2,
-              seed=None, segments=16):
+              seed=None, segments=32):
     """
     Time-energy optimal motion for eps > 0 by shooting on lam1(0).
 
@@ -268,9 +268,8 @@ def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuatio
         errors.append(f'single shooting: {exc}')
     if seed is not None:
         try:
-            sol = _multiple_shooting(pd, eps2, seed(), segments, n_steps, deadline, tol)
-            sol.method = 'multiple shooting'
-            return sol
+            return _multiple_shooting_ladder(pd, eps2, seed(), segments, n_steps, deadline,
+                                             tol)
         except PmpFailure as exc:
             errors.append(f'multiple shooting: {exc}')
     try:
@@ -306,207 +305,376 @@ def _continuation(pd, eps2, t_ref, n_steps, deadline, tol, factor):
     return sol
 
 
-def _costates_of(pd, eps2, s, sd, u):
-    """lam1, lam2 of a primal state from H_u = 0 and H = 0 (exact on interior arcs)."""
-    m, b, g = pd.evaluate(s)
-    tau = m * u[:, None] + b * (sd ** 2)[:, None] + g
-    lam2 = -2.0 * eps2 * np.sum(m * tau, axis=1)
-    lam1 = -(1.0 + eps2 * np.sum(tau ** 2, axis=1) + lam2 * u) / sd
-    return lam1, lam2
+def _boundary(pd, joint, s):
+    """V_j(s) = v_j / |q_j'(s)| and dV_j/ds at one s: joint j's velocity boundary."""
+    return K.boundary(pd.s, pd.coef, pd.velocity_state(), int(joint), float(s))
+
+
+def _hamiltonian(pd, eps2, s, sd, lam1, lam2, u):
+    m, b, g = pd.evaluate(np.array([float(s)]))
+    tau = m[0] * u + b[0] * sd ** 2 + g[0]
+    return 1.0 + eps2 * tau @ tau + lam1 * sd + lam2 * u
 
 
 class _Segments:
-    """The segments of a multiple-shooting problem and their residual."""
+    """
+    The segments of a multiple-shooting problem and their residual.
 
-    def __init__(self, pd, eps2, s_nodes, lam2_0, dt, max_steps, deadline):
+    Junction i (1..M-1) is either a fixed position s_i with unknowns (sd, lam1, lam2),
+    or (joint j >= 0) the entry onto joint j's velocity boundary, with unknowns
+    (s_in, lam1+, lam2+): the segment from it starts on the boundary, sd = V_j(s_in),
+    with the costates after the entry jump, rides the boundary and leaves it where the
+    kernel's control law does. Z = [lam1(0), unknowns of junction 1, ...].
+    """
+
+    def __init__(self, pd, eps2, s_nodes, joints, lam2_0, dt, max_steps, deadline):
         self.pd, self.eps2, self.lam2_0 = pd, eps2, lam2_0
-        self.bounds = np.concatenate([[0.0], s_nodes, [pd.length]])
+        self.s_nodes, self.joints = np.asarray(s_nodes, float), [int(j) for j in joints]
+        self.M = len(self.s_nodes) + 1
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
         self.shots = 0
 
-    def start(self, i, Z):
+    def joint(self, i):
+        return -1 if i == 0 or i == self.M else self.joints[i - 1]
+
+    def position(self, i, Z):
         if i == 0:
-            return 0.0, 0.0, Z[0], self.lam2_0
-        sd, l1, l2 = Z[3 * i - 2:3 * i + 1]
-        return self.bounds[i], sd, l1, l2
+            return 0.0
+        if i == self.M:
+            return self.pd.length
+        return Z[3 * i - 2] if self.joint(i) >= 0 else self.s_nodes[i - 1]
 
-    def run(self, i, z, record=False):
+    def start(self, i, Z):
+        """(s, sd, lam1, lam2) at the start of segment i, and the kernel's vst."""
+        if i == 0:
+            return (0.0, 0.0, Z[0], self.lam2_0), self.pd.velocity_state()
+        a, l1, l2 = Z[3 * i - 2:3 * i + 1]
+        j = self.joint(i)
+        if j < 0:
+            return (self.s_nodes[i - 1], a, l1, l2), self.pd.velocity_state()
+        return (a, _boundary(self.pd, j, a)[0], l1, l2), self.pd.velocity_state(j)
+
+    def run(self, i, Z, record=False):
         self.shots += 1
-        return _integrate(self.pd, self.eps2, self.bounds[i + 1], z, self.dt, self.max_steps,
-                          self.deadline, record)
+        z, vst = self.start(i, Z)
+        return _integrate(self.pd, self.eps2, self.position(i + 1, Z), z, self.dt,
+                          self.max_steps, self.deadline, record, vst)
 
-    def output(self, i, z):
-        """(sd, lam1, lam2) at the segment's end, or the end miss for the last one; None if
-        the segment did not reach its end."""
-        out, _ = self.run(i, z)
+    def integrate(self, i, Z):
+        """The kernel's result of segment i, or None if it does not reach its end."""
+        out, _ = self.run(i, Z)
         status, _, t_end, s_end, sd_end, u_end, E, _, l1, l2 = out
         if not np.all(np.isfinite((s_end, sd_end, l1, l2, E))):
             return None
-        last = i == len(self.bounds) - 2
-        if not last:
-            return np.array([sd_end, l1, l2]) if status == K.PASSED_END and sd_end > 0 else None
-        s_f = self.pd.length
-        if status == K.STOPPED:
-            return np.array([(s_end - s_f) / s_f])
-        if status == K.PASSED_END and u_end < 0:
-            return np.array([sd_end ** 2 / (2.0 * -u_end * s_f)])
+        if i < self.M - 1:
+            return out if status == K.PASSED_END and sd_end > 0 else None
+        if status == K.STOPPED or (status == K.PASSED_END and u_end < 0):
+            return out
         return None
 
+    def miss(self, i, out, Z):
+        """Residual of segment i's end (the kernel's result out) against junction i+1."""
+        _, _, _, s_end, sd_end, u_end, _, _, l1, l2 = out
+        if i == self.M - 1:
+            s_f = self.pd.length
+            if out[0] == K.STOPPED:
+                return np.array([(s_end - s_f) / s_f])
+            return np.array([sd_end ** 2 / (2.0 * -u_end * s_f)])
+        nxt = Z[3 * i + 1:3 * i + 4]
+        j = self.joint(i + 1)
+        if j < 0:
+            return np.array([sd_end, l1, l2]) - nxt
+        # entry onto joint j's boundary: on it; continuous H, which with H strictly convex
+        # in u means a continuous control (a tangential entry: written as that, since the
+        # jump of H is quadratic in the control's); a costate jump along
+        # grad(sd - V_j) = (-V_j', 1)
+        s_in, l1_in, l2_in = nxt
+        V, dV = _boundary(self.pd, j, s_in)
+        return np.array([sd_end - V, u_end - dV * V, (l1_in - l1) + dV * (l2_in - l2)])
+
     def residual(self, Z):
-        M = len(self.bounds) - 1
         R = np.empty(len(Z))
         outs = []
-        for i in range(M):
-            o = self.output(i, self.start(i, Z))
-            if o is None:
+        for i in range(self.M):
+            out = self.integrate(i, Z)
+            if out is None:
                 return None, None
-            outs.append(o)
-            if i < M - 1:
-                R[3 * i:3 * i + 3] = o - Z[3 * i + 1:3 * i + 4]
-            else:
-                R[-1] = o[0]
+            outs.append(out)
+            R[3 * i:3 * i + 3 if i < self.M - 1 else len(Z)] = self.miss(i, out, Z)
         return R, outs
 
     def jacobian(self, Z, outs):
-        M = len(self.bounds) - 1
+        """Forward differences, segment by segment (block-bidiagonal)."""
         J = np.zeros((len(Z), len(Z)))
-        for i in range(M):
-            cols = [0] if i == 0 else [3 * i - 2, 3 * i - 1, 3 * i]
-            rows = slice(3 * i, 3 * i + 3) if i < M - 1 else slice(len(Z) - 1, len(Z))
-            for c in cols:
-                h = 1e-7 * max(abs(Z[c]), 1e-3)
-                Zp = Z.copy()
-                Zp[c] += h
-                o = self.output(i, self.start(i, Zp))
-                if o is None:
-                    Zp[c] -= 2 * h
-                    o = self.output(i, self.start(i, Zp))
-                    if o is None:
-                        raise PmpFailure(f'segment {i} fails next to the current iterate')
-                    h = -h
-                J[rows, c] = (o - outs[i]) / h
-            if i < M - 1:
-                J[3 * i:3 * i + 3, 3 * i + 1:3 * i + 4] -= np.eye(3)
+        for i in range(self.M):
+            rows = slice(3 * i, 3 * i + 3) if i < self.M - 1 else slice(len(Z) - 1, len(Z))
+            base = self.miss(i, outs[i], Z)
+            own = [0] if i == 0 else [3 * i - 2, 3 * i - 1, 3 * i]
+            nxt = [] if i == self.M - 1 else [3 * i + 1, 3 * i + 2, 3 * i + 3]
+            moves_end = self.joint(i + 1) >= 0    # the next entry's s_in moves the end
+            for c in own + nxt:
+                reintegrate = c in own or (moves_end and c == nxt[0])
+                out = None
+                for h in (1e-7 * max(abs(Z[c]), 1e-3), -1e-7 * max(abs(Z[c]), 1e-3)):
+                    Zp = Z.copy()
+                    Zp[c] += h
+                    out = self.integrate(i, Zp) if reintegrate else outs[i]
+                    if out is not None:
+                        break
+                if out is None:
+                    raise PmpFailure(f'segment {i} fails next to the current iterate')
+                J[rows, c] = (self.miss(i, out, Zp) - base) / h
         return J
 
 
-def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol, max_iter=30):
+def seed_arcs(pd, guess, margin=1e-3):
     """
-    Newton on the junction states of ``n_seg`` segments, seeded from the motion ``guess``.
+    Velocity boundary arcs of a grid motion: [(s_first, s_last, joint)], one per run of
+    grid nodes within ``margin`` of a limit and on the same joint's.
+    """
+    if pd.v_max is None or not hasattr(guess, 'x'):
+        return []
+    dq = np.abs(pd_dq(pd, guess.s))
+    with np.errstate(divide='ignore'):
+        ratio = np.sqrt(guess.x)[:, None] * dq / pd.velocity_state()[None, :pd.n]
+    joint = np.argmax(ratio, axis=1)
+    riding = np.max(ratio, axis=1) >= 1.0 - margin
+    arcs = []
+    for k in np.flatnonzero(riding):
+        if arcs and arcs[-1][3] == k - 1 and arcs[-1][2] == joint[k]:
+            arcs[-1][1], arcs[-1][3] = guess.s[k], k
+        else:
+            arcs.append([guess.s[k], guess.s[k], int(joint[k]), k])
+    return [(a, b, j) for a, b, j, _ in arcs]
 
-    Junctions sit at the guess's positions at equal fractions of its duration; the
-    guess's costates follow from H_u = 0 and H = 0. The first segment starts at rest
-    with lam2(0) from H = 0; the last must stop at s_f.
+
+def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol):
+    """
+    Newton (Broyden) on the junction states of about ``n_seg`` segments, seeded from
+    the motion ``guess``.
+
+    Junctions sit at the guess's positions at equal fractions of its duration. Where
+    the guess (a grid motion) rides a velocity limit, the junction is that boundary's
+    entry instead and the segment from it rides the boundary (fixed junctions inside
+    or close to such an arc are dropped). The first segment starts at rest with
+    lam2(0) from H = 0; the last must stop at s_f. The junction costates are chained
+    from the start (:func:`_initialize_segments`); Newton runs on a quarter of the
+    steps first, then on all. Converged entries are checked for a jump eta >= 0.
     """
     T = guess.duration
     if not np.isfinite(T) or T <= 0:
         raise PmpFailure('the seed motion has no finite duration')
     lam2_0, _, _ = initial_costate(pd, eps2)
+    arcs = seed_arcs(pd, guess)
     tq = T * np.concatenate([[0.25 / n_seg], np.arange(1, n_seg) / n_seg])
-    s_q, sd_q, u_q = guess.state(tq)
-    if hasattr(guess, 'x'):
-        # sdd from a smooth fit of sd^2(s) (sdd = (sd^2)'/2): the grid motion's own sdd is
-        # piecewise constant, too rough for H_u = 0
-        x_fit = CubicSpline(guess.s, guess.x)
-        sd_q = np.sqrt(np.maximum(x_fit(s_q), 1e-12))
-        u_q = 0.5 * x_fit(s_q, 1)
-    _, lam2_q = _costates_of(pd, eps2, s_q, sd_q, u_q)
-    dt = T / n_steps
-    segs = _Segments(pd, eps2, s_q[1:], lam2_0, dt, max_steps=3 * n_steps + 100,
-                     deadline=deadline)
-    Z = _initialize_segments(segs, sd_q, lam2_q, lam2_0, T)
-    scale = np.abs(Z) + 1e-3 * np.max(np.abs(Z))
-    R, outs = segs.residual(Z)
-    if R is None:
-        raise PmpFailure('a segment of the seed does not reach its end')
-    for it in range(max_iter):
-        norm = np.max(np.abs(R[:-1]) / scale[1:]) if len(R) > 1 else 0.0
-        if norm < 1e-11 and abs(R[-1]) < 0.1 * tol:
-            break
-        J = segs.jacobian(Z, outs)
-        try:
-            step = np.linalg.solve(J, -R)
-        except np.linalg.LinAlgError:
-            raise PmpFailure('singular Newton system in multiple shooting') from None
-        merit = np.linalg.norm(R / np.concatenate([scale[1:], [1.0]]))
-        alpha = 1.0
-        for _ in range(12):
-            Zn = Z + alpha * step
-            Rn, outs_n = segs.residual(Zn)
-            if Rn is not None and np.linalg.norm(Rn / np.concatenate([scale[1:], [1.0]])) < merit:
-                break
-            alpha *= 0.5
-        else:
-            raise PmpFailure(f'multiple shooting stalled after {it} Newton steps '
-                             f'(junction residual {norm:.2e}, end miss {R[-1]:.2e})')
-        Z, R, outs = Zn, Rn, outs_n
+    s_q = guess.state(tq)[0]
+    if arcs:
+        h = np.diff(guess.s)
+        keep = np.ones(len(s_q), bool)
+        for a, b, _ in arcs:
+            k = np.searchsorted(guess.s, [a, b])
+            lo = a - 3 * h[min(k[0], len(h) - 1)]
+            hi = b + 3 * h[min(k[1], len(h) - 1)]
+            keep &= (s_q < lo) | (s_q > hi)
+        keep[0] = True
+        nodes = sorted([(s, -1) for s in s_q[keep][1:]] + [(a, j) for a, _, j in arcs])
+        s_nodes = np.array([s for s, _ in nodes])
+        joints = [j for _, j in nodes]
     else:
-        raise PmpFailure(f'multiple shooting did not converge in {max_iter} Newton steps')
+        s_nodes, joints = s_q[1:], [-1] * (len(s_q) - 1)
+    if hasattr(guess, 'x'):
+        # sd and sdd from a smooth fit of sd^2(s) (sdd = (sd^2)'/2): the grid motion's
+        # own sdd is piecewise constant, too rough for H_u = 0
+        x_fit = CubicSpline(guess.s, guess.x)
+        sd_q = np.sqrt(np.maximum(x_fit(s_nodes), 1e-12))
+        u_q = 0.5 * x_fit(s_nodes, 1)
+    else:   # a shot motion (no arcs): the nodes are at the times tq[1:]
+        sd_q, u_q = guess.state(tq[1:])[1:]
+    for i, j in enumerate(joints):
+        if j >= 0:
+            sd_q[i] = _boundary(pd, j, s_nodes[i])[0]
+    coarse = max(n_steps // 4, 100)
+    segs = _Segments(pd, eps2, s_nodes, joints, lam2_0, T / coarse,
+                     max_steps=3 * n_steps + 100, deadline=deadline)
+    Z = _initialize_segments(segs, sd_q, T)
+    rscale = np.concatenate([np.abs(Z[1:]) + 1e-3 * np.max(np.abs(Z)), [1.0]])
+    for i, j in enumerate(joints):
+        if j >= 0:   # rows of an entry: speed, H, costate jump
+            r = slice(3 * i, 3 * i + 3)
+            rscale[r] = sd_q[i], np.max(np.abs(u_q)), abs(Z[3 * i + 2]) + abs(Z[3 * i + 3])
+    # Broyden's method on a coarse step first (a quarter of the steps), then on the
+    # step asked for, from the coarse solution and Jacobian
+    J = None
+    for steps, jtol in ((coarse, 1e-5), (n_steps, 1e-8)):
+        segs.dt = T / steps
+        Z, J, outs = _newton(segs, Z, rscale, J, tol, jtol)
+    for i, j in enumerate(joints):
+        if j >= 0:
+            eta = outs[i][9] - Z[3 * i + 3]       # lam2 before the entry - lam2 after
+            if eta < -1e-9 * (abs(Z[3 * i + 3]) + 1.0):
+                raise PmpFailure(f'the velocity boundary arc of joint {j} entered at s = '
+                                 f'{Z[3 * i + 1]:.4g} has a negative multiplier ({eta:.3g}): '
+                                 'the seed\'s arc structure is not optimal')
     return _assemble(segs, Z, lam2_0, tol)
 
 
-def _lam1_from_H(pd, eps2, s, sd, lam2):
-    """lam1 that makes H = 0 at (s, sd) with lam2 (the control follows from lam2 alone)."""
+def solve_pmp_arcs(pd, eps, guess, n_steps=2000, deadline=None, tol=1e-6, segments=32):
+    """
+    Time-energy optimal motion by multiple shooting whose arc structure comes from the
+    grid motion ``guess`` (a coarse direct solution): where it rides a joint velocity
+    limit, the shot rides that boundary (entered tangentially, with a costate jump
+    eta >= 0), elsewhere the control law decides. Raises PmpFailure if Newton does not
+    converge or the structure is not optimal (a negative jump).
+    """
+    return _multiple_shooting_ladder(pd, float(eps) ** 2, guess, segments, n_steps, deadline,
+                                     tol)
+
+
+def _multiple_shooting_ladder(pd, eps2, guess, segments, n_steps, deadline, tol):
+    """Multiple shooting with ``segments`` segments, then with twice as many (shorter
+    segments are less sensitive); PmpFailure naming both if neither converges."""
+    errors = []
+    for n_seg in (segments, 2 * segments):
+        try:
+            return _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol)
+        except PmpFailure as exc:
+            errors.append(f'{n_seg} segments: {exc}')
+    raise PmpFailure('; '.join(errors))
+
+
+def _newton(segs, Z, rscale, J, tol, jtol, max_iter=40):
+    """
+    Solve segs.residual(Z) = 0 by Broyden's method with a backtracking line search.
+
+    J: a Jacobian to start from (None: forward differences); it is recomputed by
+    differences when a Broyden step fails or had to be cut below 0.1. Returns (Z, J,
+    the segments' results). Converged: junction residuals below jtol of their scales,
+    end miss below tol / 10.
+    """
+    R, outs = segs.residual(Z)
+    if R is None:
+        raise PmpFailure('a segment of the seed does not reach its end')
+    fresh = J is None
+    if fresh:
+        J = segs.jacobian(Z, outs)
+    for it in range(max_iter):
+        norm = np.max(np.abs(R[:-1]) / rscale[:-1]) if len(R) > 1 else 0.0
+        if norm < jtol and abs(R[-1]) < 0.1 * tol:
+            return Z, J, outs
+        try:
+            step = np.linalg.solve(J, -R)
+        except np.linalg.LinAlgError:
+            step = None
+        merit = np.linalg.norm(R / rscale)
+        alpha, Zn = 1.0, None
+        for _ in range(0 if step is None else 10):
+            Zn = Z + alpha * step
+            Rn, outs_n = segs.residual(Zn)
+            if Rn is not None and np.linalg.norm(Rn / rscale) < merit:
+                break
+            alpha *= 0.5
+        else:
+            if fresh:
+                raise PmpFailure(f'multiple shooting stalled after {it} Newton steps '
+                                 f'(junction residual {norm:.2e}, end miss {R[-1]:.2e})')
+            J, fresh = segs.jacobian(Z, outs), True     # Broyden lost its way: restart
+            continue
+        dz, dR = Zn - Z, Rn - R
+        Z, R, outs = Zn, Rn, outs_n
+        if alpha < 0.1:    # far from the linear regime: a fresh Jacobian
+            J, fresh = segs.jacobian(Z, outs), True
+        else:
+            J += np.outer(dR - J @ dz, dz) / (dz @ dz)
+            fresh = False
+    raise PmpFailure(f'multiple shooting did not converge in {max_iter} Newton steps')
+
+
+def _lam1_from_H(pd, eps2, s, sd, lam2, joint=-1):
+    """lam1 that makes H = 0 at (s, sd) with lam2 (the control follows from lam2 alone,
+    or rides joint's velocity boundary)."""
     one = np.array([s], dtype=float)
     u, _ = K.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), eps2, one,
-                          np.array([sd]), np.array([lam2]), np.array([-1.0]))
-    m, b, g = pd.evaluate(one)
-    tau = m[0] * u[0] + b[0] * sd ** 2 + g[0]
-    return -(1.0 + eps2 * tau @ tau + lam2 * u[0]) / sd
+                          np.array([sd]), np.array([lam2]), np.array([float(joint)]))
+    return -(_hamiltonian(pd, eps2, s, sd, 0.0, lam2, u[0])) / sd
 
 
-def _initialize_segments(segs, sd_q, lam2_q, lam2_0, T):
+def _initialize_segments(segs, sd_q, T):
     """
-    Junction states of the seed made consistent segment by segment.
+    Junction states chained segment by segment towards the seed's speeds.
 
-    Each segment keeps the seed's speed at its start and H = 0 there, and gets the one
-    costate (lam1(0) for the first, lam2 for the others) that brings it to the seed's
-    speed at its end (for the last: to rest at s_f), by a bracketing root search.
-    Every segment then reaches its end, which Newton needs to start.
+    Each segment starts from the previous one's end: at a fixed junction with its speed,
+    lam2 moved by c and lam1 from H = 0; at an entry on the boundary, with the
+    costates moved by the entry jump c (-V', 1). The one unknown per segment (lam1(0)
+    for the first, c for the others) brings it to the seed's speed at its end (for the
+    last: to rest at s_f), by a bracketing root search. Every segment then reaches its
+    end, which Newton needs, and only the junction costates of fixed junctions and the
+    H continuity of entries are left to it.
     """
-    pd, eps2 = segs.pd, segs.eps2
-    M = len(segs.bounds) - 1
-    Z = np.empty(3 * (M - 1) + 1)
+    pd, eps2, M = segs.pd, segs.eps2, segs.M
+    Z = np.zeros(3 * (M - 1) + 1)
+    for i in range(1, M):
+        if segs.joint(i) >= 0:
+            Z[3 * i - 2] = segs.s_nodes[i - 1]      # the entry's position
+    ends = [None]
 
-    def start(i, c):
+    def fill(i, c):
         if i == 0:
-            return 0.0, 0.0, c, lam2_0
-        s0, sd0 = segs.bounds[i], sd_q[i]
-        return s0, sd0, _lam1_from_H(pd, eps2, s0, sd0, c), c
+            Z[0] = c
+            return
+        sd_e, l1_e, l2_e = ends[0][4], ends[0][8], ends[0][9]
+        j = segs.joint(i)
+        if j < 0:
+            s0 = segs.s_nodes[i - 1]
+            Z[3 * i - 2:3 * i + 1] = sd_e, _lam1_from_H(pd, eps2, s0, sd_e, l2_e + c), l2_e + c
+        else:
+            dV = _boundary(pd, j, segs.s_nodes[i - 1])[1]
+            Z[3 * i - 2:3 * i + 1] = segs.s_nodes[i - 1], l1_e + c * dV, l2_e - c
 
     def miss(i, c):
-        out, _ = segs.run(i, start(i, c))
+        fill(i, c)
+        out, _ = segs.run(i, Z)
         status, _, _, s_end, sd_end, u_end = out[:6]
-        target = segs.bounds[i + 1]
-        span = target - segs.bounds[i]
+        target = segs.position(i + 1, Z)
+        span = target - segs.position(i, Z)
         if not np.isfinite(sd_end) or status == K.ABOVE_MVC:
             return 10.0
-        if status == K.STOPPED:
-            return (s_end - target) / span - 1.0          # too slow: below -1
+        if status == K.STOPPED:   # too slow (below -1 if not the last segment)
+            return (s_end - target) / span - (1.0 if i < M - 1 else 0.0)
         if i < M - 1:
-            return sd_end / sd_q[i + 1] - 1.0              # speed error at the end
+            return sd_end / sd_q[i] - 1.0                  # speed error at the end
         return sd_end ** 2 / (2.0 * abs(u_end) * span) if u_end < 0 else 10.0
 
     for i in range(M):
-        guess = 2.0 * lam2_0 / T if i == 0 else lam2_q[i]
-        sign = 1.0 if i == 0 else -1.0   # lam1(0) up: faster; lam2 up: slower
-
-        def f(c, i=i, sign=sign):
-            return sign * miss(i, c)
-
-        a, b = _bracket(f, guess, 0.05 * abs(guess) + 1e-6)
-        c = brentq(f, a, b, xtol=1e-12 * max(1.0, abs(a)), rtol=1e-12, maxiter=100) \
-            if a != b else a
-        # at a jump of the miss function keep a side on which the segment reaches its end
-        reaching = [x for x in (c, a, b) if segs.output(i, start(i, x)) is not None]
-        if not reaching:
-            raise PmpFailure(f'segment {i} of the seed cannot be made to reach its end')
-        c = reaching[0]
         if i == 0:
-            Z[0] = c
+            guess = 2.0 * segs.lam2_0 / T
+            scale = 0.05 * abs(guess) + 1e-6
         else:
-            z = start(i, c)
-            Z[3 * i - 2:3 * i + 1] = z[1], z[2], z[3]
+            guess, scale = 0.0, 0.05 * (abs(ends[0][9]) + 1e-6)
+        found = None
+        # lam1(0) up: faster; lam2 up (fixed junction): slower; a larger entry jump keeps
+        # the motion on the boundary longer: faster
+        for sign in ((1.0,) if i == 0 else (-1.0, 1.0) if segs.joint(i) < 0 else (1.0, -1.0)):
+            def f(c, i=i, sign=sign):
+                return sign * miss(i, c)
+            try:
+                found = f, _bracket(f, guess, scale)
+                break
+            except PmpFailure:
+                continue
+        if found is None:
+            raise PmpFailure(f'segment {i} of the seed cannot be brought to the seed\'s speed')
+        f, (a, b) = found
+        # a loose root: Newton refines it
+        c = brentq(f, a, b, xtol=1e-6 * scale, rtol=1e-8, maxiter=100) if a != b else a
+        # at a jump of the miss function keep a side on which the segment reaches its end
+        for x in (c, a, b):
+            fill(i, x)
+            out = segs.integrate(i, Z)
+            if out is not None:
+                break
+        else:
+            raise PmpFailure(f'segment {i} of the seed cannot be made to reach its end')
+        ends[0] = out
     return Z
 
 
@@ -514,29 +682,34 @@ def _assemble(segs, Z, lam2_0, tol):
     """Record every segment of the converged multiple shot and join them into one motion."""
     pd = segs.pd
     parts, t0, E0, hmax, end = [], 0.0, 0.0, 0.0, None
-    M = len(segs.bounds) - 1
-    for i in range(M):
-        out, rec = segs.run(i, segs.start(i, Z), record=True)
+    for i in range(segs.M):
+        out, rec = segs.run(i, Z, record=True)
         status, nodes = out[0], out[1]
         t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
         t += t0
         y[:, 4] += E0
         first = 0 if i == 0 else 1      # the junction node is the previous segment's last
-        parts.append((t[first:], y[first:], dy[first:], u[first:], arc[first:], H[first:]))
+        bj = np.where(arc == K.VELOCITY, segs.joint(i), -1)
+        parts.append((t[first:], y[first:], dy[first:], u[first:], arc[first:], H[first:],
+                      bj[first:]))
         t0, E0 = t[-1], y[-1, 4]
         hmax = max(hmax, float(np.max(np.abs(H))))
         end = out
-    t, y, dy, u, arc, H = (np.concatenate([p[k] for p in parts]) for k in range(6))
+    t, y, dy, u, arc, H, bj = (np.concatenate([p[k] for p in parts]) for k in range(7))
     status, _, t_end, s_end, sd_end = end[:5]
     res = _end_residual(s_end, sd_end, t_end, pd.length)
     if res > tol:
         raise PmpFailure(f'multiple shooting ends {s_end - pd.length:+.3g} from the end of the '
                          f'path with speed {sd_end:.3g}')
     y[-1, 1] = 0.0
-    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=segs.eps2)
+    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=segs.eps2,
+                        bjoint=bj if np.any(bj >= 0) else None)
+    n_arcs = sum(1 for j in segs.joints if j >= 0)
     return PmpSolution(motion=motion, lam1=float(Z[0]), lam2=lam2_0,
                        residual_s=abs(s_end - pd.length), residual_sd=sd_end,
-                       max_abs_H=hmax, shots=segs.shots)
+                       max_abs_H=hmax, shots=segs.shots,
+                       method='multiple shooting' + (f' ({n_arcs} velocity arcs)'
+                                                     if n_arcs else ''))
 
 
 def _free_time_guess(pd, eps2):

@@ -82,6 +82,18 @@ def velocity_margin(grid, coef, vst, s, sd, k):
 
 
 @njit(cache=True)
+def boundary(grid, coef, vst, j, s):
+    """Joint j's velocity boundary V_j(s) = v_j / |dq_j(s)| and dV_j/ds at s."""
+    n = coef.shape[2] // 5
+    k = min(max(np.searchsorted(grid, s, side='right') - 1, 0), grid.shape[0] - 2)
+    d = s - grid[k]
+    dq = _column(coef, k, 3 * n + j, d)
+    ddq = _column(coef, k, 4 * n + j, d)
+    sg = 1.0 if dq > 0.0 else -1.0
+    return vst[j] / abs(dq), -vst[j] * sg * ddq / (dq * dq)
+
+
+@njit(cache=True)
 def _column(coef, k, c, d):
     return coef[k, 0, c] + d * (coef[k, 1, c] + d * (coef[k, 2, c] + d * coef[k, 3, c]))
 

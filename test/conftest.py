@@ -55,6 +55,8 @@ def direct_converged(model, waypoints, eps2, grids=(200, 400, 800)):
     path = JointPath(waypoints)
     J = np.array([direct_cost(model, path, eps2, n) for n in grids])
     d1, d2 = J[0] - J[1], J[1] - J[2]
-    order = np.log2(d1 / d2) if d1 > 0 and d2 > 0 else 1.0
+    # from above (torque limits only) or from below (velocity limits, held at the grid
+    # nodes only): the observed order either way
+    order = np.log2(d1 / d2) if d1 * d2 > 0 else 1.0
     order = float(np.clip(order, 0.5, 4.0))
     return J, J[2] - d2 / (2.0 ** order - 1.0), order

@@ -6,10 +6,13 @@ velocity limits and infeasible problems.
 import numpy as np
 import pytest
 
+from te_planner import pmp_kernel
+from te_planner.examples import panda_sine_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner
+from te_planner.pmp import solve_pmp_velocity
 
 from conftest import ARM_PATHS, direct_converged
 
@@ -106,23 +109,62 @@ def test_zero_inertia_point_against_direct(arm):
 @pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),
                                          ('s_curve', 1e-3)])
 def test_active_velocity_limit_against_direct(arm, name, eps2):
-    """Velocity boundary arcs in the shooting: the optimum rides the limit, as direct's does."""
+    """
+    Velocity boundary arcs in the shooting: the optimum rides the limit, as direct's does,
+    and the two shooting formulations (multiple shooting on the arcs of a coarse direct
+    seed; phase-by-phase single shooting) reach the same cost.
+    """
     slow = RobotModel.builtin(velocity_limits=[2.0, 2.0])
     w = ARM_PATHS[name]
     r = Planner(slow).plan(['joint1', 'joint2'], w, eps2 ** 0.5, 'pmp')
     assert r.success and r.method == 'pmp', r.message
-    assert 'velocity-arc shooting' in r.message and 'velocity [' in r.message
+    assert 'velocity arcs' in r.diagnostics['shooting'] and 'velocity [' in r.message
     qd = np.abs(r.trajectory.qd)
     assert np.max(qd) <= 2.0 * (1 + 1e-6) and np.max(qd) > 1.999     # active, and kept
     assert r.diagnostics['max_abs_H'] < 1e-4
     costs, limit, _ = direct_converged(slow, w, eps2)
-    # (direct holds the velocity limit at its grid points only, so it may come out a hair
-    # below the optimum here: no 'above' check)
+    # direct holds the velocity limit at its grid points only, so it converges from below
+    # here
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
     assert abs(r.cost / costs[-1] - 1) < 1e-4
+    phases = solve_pmp_velocity(r.path_dynamics, eps2 ** 0.5, r.time_optimal_time)
+    assert abs((phases.duration + eps2 * phases.energy) / r.cost - 1) < 1e-6
     # without the limit the optimum is faster
     assert Planner(arm).plan(['joint1', 'joint2'], w, eps2 ** 0.5, 'pmp').motion_time < \
         r.motion_time
+
+
+def test_panda_velocity_arcs_by_multiple_shooting(panda):
+    """
+    The benchmark's Panda path (10 waypoints, eps^2 = 0.005) rides joint velocity limits
+    on several arcs: pmp solves it by multiple shooting with boundary arcs, at the
+    optimum the refined direct solutions converge to (from below: they hold the limits at
+    their grid points only).
+    """
+    names = panda.joint_names[:7]
+    sub = panda.subset(names)
+    w = panda_sine_waypoints(sub)
+    eps2 = 0.005
+    r = Planner(panda).plan(names, w, eps2 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    assert 'velocity arcs' in r.diagnostics['shooting'], r.message
+    arcs = [a for a in r.diagnostics['arcs'] if a[0] == 'velocity']
+    assert len(arcs) >= 5
+    costs, limit, order = direct_converged(sub, w, eps2, grids=(500, 1000, 2000))
+    assert costs[0] < costs[1] < costs[2] < r.cost and 1.5 < order < 2.5, (costs, order)
+    assert abs(r.cost / limit - 1) < 1e-6, (r.cost, costs, limit)
+    # the shot's nodes: on the limits where riding them, never above
+    m = r.motion
+    ratio = np.abs(r.path(m.y[:, 0], 1)) * m.y[:, 1:2] / sub.velocity_limits
+    assert np.max(ratio) <= 1 + 1e-6
+    riding = m.arc == pmp_kernel.VELOCITY
+    assert riding.sum() > 100 and np.all(np.abs(np.max(ratio[riding], axis=1) - 1) < 1e-6)
+    assert r.diagnostics['max_abs_H'] < 1e-5
+    tr = r.trajectory
+    tau = np.array([sub.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
+    assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 1e-6
+    # between the shot's nodes the samples interpolate (cubic Hermite): 1.3e-6 measured
+    assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-5
 
 
 def test_gravity_beyond_a_torque_limit_is_a_result(panda):

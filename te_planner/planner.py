@@ -249,12 +249,12 @@ class Planner:
         direct when shooting fails.
 
         The TOPP-RA profile is pointwise the fastest feasible one, so if it stays below
-        every velocity limit, so does the optimum: then single shooting first
-        (multiple shooting and continuation as its fallbacks). If it reaches one, a
-        coarse direct solution is computed first, and where that rides a limit the
-        motion is found by multiple shooting with those boundary arcs. A shot whose
-        motion still breaks a velocity limit is redone phase by phase
-        (solve_pmp_velocity).
+        every velocity limit, so does the optimum. If it reaches one, a coarse direct
+        solution is computed first, and where that rides a limit the motion is found by
+        multiple shooting with those boundary arcs (if that fails: phase by phase,
+        solve_pmp_velocity). Otherwise single shooting (multiple shooting and
+        continuation as its fallbacks); if its motion breaks a velocity limit after all,
+        it is redone phase by phase.
         """
         cache = {}
 
@@ -266,24 +266,23 @@ class Planner:
 
         kw = dict(n_steps=settings.pmp_steps, deadline=deadline, tol=settings.tolerance)
         try:
-            sol = None
-            if pd.v_max is not None and seed_arcs(pd, topp):
-                arcs = seed_arcs(pd, seed())
-                if arcs:
-                    names = ', '.join(sorted({model.joint_names[j] for _, _, j in arcs}))
-                    notes.append(f'velocity limits active ({len(arcs)} arc(s), joints {names}): '
-                                 'multiple shooting with velocity boundary arcs')
-                    try:
-                        sol = solve_pmp_arcs(pd, eps, seed(), **kw)
-                        if self._velocity_excess(model, path, pd, sol, settings) is not None:
-                            raise PmpFailure('its motion breaks a velocity limit outside the '
-                                             "seed's arcs")
-                    except PmpFailure as exc:
-                        notes.append(f'multiple shooting with velocity arcs failed ({exc})')
-                        sol = None
-            if sol is None:
+            sol, over = None, None
+            arcs = seed_arcs(pd, seed()) if pd.v_max is not None and seed_arcs(pd, topp) else []
+            if arcs:
+                names = ', '.join(sorted({model.joint_names[j] for _, _, j in arcs}))
+                notes.append(f'velocity limits active ({len(arcs)} arc(s), joints {names}): '
+                             'multiple shooting with velocity boundary arcs')
+                try:
+                    sol = solve_pmp_arcs(pd, eps, seed(), **kw)
+                    if self._velocity_excess(model, path, pd, sol, settings) is not None:
+                        raise PmpFailure("its motion breaks a velocity limit outside the seed's "
+                                         'arcs')
+                except PmpFailure as exc:
+                    notes.append(f'multiple shooting with velocity arcs failed ({exc})')
+                    sol, over = None, arcs[0][0]
+            else:
                 sol = solve_pmp(pd, eps, topp.duration, seed=seed, **kw)
-            over = self._velocity_excess(model, path, pd, sol, settings)
+                over = self._velocity_excess(model, path, pd, sol, settings)
             if over is not None:
                 notes.append(f'velocity limit active from s = {over:.3f}: shooting with '
                              'velocity boundary arcs phase by phase')

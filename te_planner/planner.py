@@ -258,11 +258,11 @@ class Planner:
         """
         cache = {}
 
-        def seed():  # a coarse direct solution seeds multiple shooting
-            if 'motion' not in cache:
-                coarse = compute_path_dynamics(model, path, path.grid(SEED_GRID_POINTS))
-                cache['motion'] = solve_direct(coarse, eps, deadline)
-            return cache['motion']
+        def seed(n=SEED_GRID_POINTS):  # a coarse direct solution seeds multiple shooting
+            if n not in cache:
+                coarse = compute_path_dynamics(model, path, path.grid(n))
+                cache[n] = solve_direct(coarse, eps, deadline)
+            return cache[n]
 
         kw = dict(n_steps=settings.pmp_steps, deadline=deadline, tol=settings.tolerance)
         try:
@@ -273,7 +273,7 @@ class Planner:
                 notes.append(f'velocity limits active ({len(arcs)} arc(s), joints {names}): '
                              'multiple shooting with velocity boundary arcs')
                 try:
-                    sol = solve_pmp_arcs(pd, eps, seed(), **kw)
+                    sol = solve_pmp_arcs(pd, eps, seed, **kw)
                     if self._velocity_excess(model, path, pd, sol, settings) is not None:
                         raise PmpFailure("its motion breaks a velocity limit outside the seed's "
                                          'arcs')

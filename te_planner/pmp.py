@@ -518,16 +518,29 @@ def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol):
     return _assemble(segs, Z, lam2_0, tol)
 
 
-def solve_pmp_arcs(pd, eps, guess, n_steps=2000, deadline=None, tol=1e-6, segments=32):
+# (seed grid intervals, segments) tried in turn by solve_pmp_arcs: more segments are
+# less sensitive; a finer seed places the boundary entries better
+ARC_ATTEMPTS = ((150, 32), (150, 64), (300, 32))
+
+
+def solve_pmp_arcs(pd, eps, seed, n_steps=2000, deadline=None, tol=1e-6,
+                   attempts=ARC_ATTEMPTS):
     """
-    Time-energy optimal motion by multiple shooting whose arc structure comes from the
-    grid motion ``guess`` (a coarse direct solution): where it rides a joint velocity
+    Time-energy optimal motion by multiple shooting whose arc structure comes from a
+    coarse direct solution, ``seed(n)`` on n intervals: where it rides a joint velocity
     limit, the shot rides that boundary (entered tangentially, with a costate jump
-    eta >= 0), elsewhere the control law decides. Raises PmpFailure if Newton does not
-    converge or the structure is not optimal (a negative jump).
+    eta >= 0), elsewhere the control law decides. ``attempts``: (n, segments) tried in
+    turn. Raises PmpFailure, naming every attempt, if none converges to an optimal
+    structure (a negative jump is not).
     """
-    return _multiple_shooting_ladder(pd, float(eps) ** 2, guess, segments, n_steps, deadline,
-                                     tol)
+    errors = []
+    for n_grid, n_seg in attempts:
+        try:
+            return _multiple_shooting(pd, float(eps) ** 2, seed(n_grid), n_seg, n_steps,
+                                      deadline, tol)
+        except PmpFailure as exc:
+            errors.append(f'seed of {n_grid} intervals, {n_seg} segments: {exc}')
+    raise PmpFailure('; '.join(errors))
 
 
 def _multiple_shooting_ladder(pd, eps2, guess, segments, n_steps, deadline, tol):

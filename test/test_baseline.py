@@ -6,6 +6,9 @@ import toppra
 from toppra.constraint import DiscretizationType, JointTorqueConstraint
 
 from te_planner.baseline import solve_time_optimal
+from te_planner.direct import solve_direct
+from te_planner.examples import panda_sine_waypoints
+from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 
@@ -41,3 +44,28 @@ def test_default_grid_is_within_0p1_percent_of_converged(arm):
     order = np.log2((t[0] - t[1]) / (t[1] - t[2]))
     limit = t[2] - (t[1] - t[2]) / (2 ** order - 1)
     assert abs(t[0] / limit - 1) < 1e-3
+
+
+@pytest.mark.parametrize('robot', ['builtin', 'builtin slow', 'panda'])
+def test_direct_at_eps_zero_is_the_time_optimal_motion(robot):
+    """
+    At eps = 0 the direct method's cone program is the time-optimal problem TOPP-RA solves
+    on the same grid (limits at both ends of each interval): an independent check of its
+    torque and velocity rows, here with the 2 rad/s limits of 'builtin slow' and the
+    Panda's gravity and velocity limits.
+    """
+    if robot == 'panda':
+        panda = RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
+        model = panda.subset(panda.joint_names[:7])
+        path = JointPath(panda_sine_waypoints(model))
+    else:
+        model = RobotModel.builtin(velocity_limits=[2.0, 2.0] if robot.endswith('slow') else None)
+        path = JointPath(ARM_PATHS['s_curve'])
+    pd = compute_path_dynamics(model, path, path.grid(300))
+    topp = solve_time_optimal(path, pd)
+    direct = solve_direct(pd, 0.0)
+    assert abs(direct.duration / topp.duration - 1) < 1e-6
+    sd_topp = np.sqrt(topp.x)
+    assert np.max(np.abs(np.sqrt(direct.x) - sd_topp)) < 1e-6 * np.max(sd_topp)
+    if robot != 'builtin':   # a velocity limit is active
+        assert np.any(topp.x >= (1 - 1e-9) * pd.x_max_velocity())

@@ -5,7 +5,8 @@ Benchmarks of te_planner, all measured in one run on this machine.
    toppra, pmp and direct plans for a few paths and eps^2, their costs, and the
    ratios pmp/toppra and direct/pmp; the built-in arm (a), the Panda from its
    URDF (b).
-2. Planning cost against the grid size (in-process Planner), N = 100 .. 2000.
+2. Planning cost against the grid size (in-process Planner), N = 100 .. 2000, and
+   (2b) of pmp against its RK4 steps.
 3. Convergence of the direct method with the grid against the pmp cost.
 
 Run: scripts/bench   (or .venv/bin/python bench/benchmark.py [--repeats 7])
@@ -98,6 +99,23 @@ def grid_table():
                   f'{t["pmp"] / t["toppra"]:10.2f} {r.method:>9}')
 
 
+def steps_table():
+    print('\n2b. pmp planning time [ms] against pmp_steps (RK4 steps; in-process, N = 1000, '
+          'median of 3)')
+    _, panda, names, w = panda_case()
+    cases = [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2]),
+             ('panda 10 wp', panda, names, w)]
+    print(f'{"case":>12} {"steps":>6} {"pmp":>8} {"J pmp":>12} {"pmp used":>9}')
+    for name, model, names, w in cases:
+        planner = Planner(model)
+        for steps in (500, 1000, 2000, 4000, 8000):
+            s = PlannerSettings(pmp_steps=steps)
+            runs = [planner.plan(names, w, 0.005 ** 0.5, 'pmp', s) for _ in range(3)]
+            t = statistics.median(r.planning_time for r in runs)
+            print(f'{name:>12} {steps:6d} {t * 1e3:8.1f} {runs[-1].cost:12.8f} '
+                  f'{runs[-1].method:>9}')
+
+
 def convergence_table():
     print('\n3. direct method: cost against grid size, built-in arm, s-curve, vs pmp')
     model = RobotModel.builtin()
@@ -129,6 +147,7 @@ def main(argv=None):
                   ['-p', f'urdf_file:={urdf}'], [('panda 10 wp', names, w.tolist())],
                   (0.01, 0.005, 0.001), args.repeats)
     grid_table()
+    steps_table()
     convergence_table()
 
 

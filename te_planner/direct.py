@@ -158,7 +158,6 @@ def _socp(pd, eps2):
     # c_k^2 <= x_k: (x_k + 1, 2 c_k, x_k - 1) in the cone
     for col_terms, rhs in (([(ix, -1.0)], 1.0), ([(ic, -2.0)], 0.0), ([(ix, -1.0)], -1.0)):
         soc.add(N - 1, col_terms, rhs)
-    cones = []
     # w_k v_k >= 1: (w + v, 2, w - v)
     for col_terms, rhs in (([(iw, -1.0), (iv, -1.0)], 0.0), ([], 2.0),
                            ([(iw, -1.0), (iv, 1.0)], 0.0)):

@@ -27,13 +27,12 @@ from .direct import DirectFailure, solve_direct
 from .model import ModelError
 from .path import JointPath
 from .path_dynamics import compute_path_dynamics
-from .pmp import (PlanningTimeout, PmpFailure, seed_arcs, solve_pmp, solve_pmp_arcs,
-                  solve_pmp_velocity)
+from .pmp import (SEED_GRID_POINTS, PlanningTimeout, PmpFailure, seed_arcs, solve_pmp,
+                  solve_pmp_arcs, solve_pmp_velocity)
 from .sampling import sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
-SEED_GRID_POINTS = 150   # grid of the direct solution that seeds multiple shooting
 
 
 class PlanningError(ValueError):

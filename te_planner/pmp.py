@@ -483,8 +483,9 @@ def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol):
     else:
         s_nodes, joints = s_q[1:], [-1] * (len(s_q) - 1)
     if hasattr(guess, 'x'):
-        # sd and sdd from a smooth fit of sd^2(s) (sdd = (sd^2)'/2): the grid motion's
-        # own sdd is piecewise constant, too rough for H_u = 0
+        # sd and sdd from a smooth fit of sd^2(s) (sdd = (sd^2)'/2; the grid motion's own
+        # sdd is piecewise constant): the targets of the junctions and the scale of the
+        # tangency residuals
         x_fit = CubicSpline(guess.s, guess.x)
         sd_q = np.sqrt(np.maximum(x_fit(s_nodes), 1e-12))
         u_q = 0.5 * x_fit(s_nodes, 1)
@@ -499,7 +500,7 @@ def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol):
     Z = _initialize_segments(segs, sd_q, T)
     rscale = np.concatenate([np.abs(Z[1:]) + 1e-3 * np.max(np.abs(Z)), [1.0]])
     for i, j in enumerate(joints):
-        if j >= 0:   # rows of an entry: speed, H, costate jump
+        if j >= 0:   # rows of an entry: speed, control (tangency), costate jump
             r = slice(3 * i, 3 * i + 3)
             rscale[r] = sd_q[i], np.max(np.abs(u_q)), abs(Z[3 * i + 2]) + abs(Z[3 * i + 3])
     # Broyden's method on a coarse step first (a quarter of the steps), then on the
@@ -518,9 +519,11 @@ def _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol):
     return _assemble(segs, Z, lam2_0, tol)
 
 
-# (seed grid intervals, segments) tried in turn by solve_pmp_arcs: more segments are
-# less sensitive; a finer seed places the boundary entries better
-ARC_ATTEMPTS = ((150, 32), (150, 64), (300, 32))
+# intervals of the coarse direct solution that seeds multiple shooting, and the (seed
+# intervals, segments) solve_pmp_arcs tries in turn: more segments are less sensitive; a
+# finer seed places the boundary entries better
+SEED_GRID_POINTS = 150
+ARC_ATTEMPTS = ((SEED_GRID_POINTS, 32), (SEED_GRID_POINTS, 64), (2 * SEED_GRID_POINTS, 32))
 
 
 def solve_pmp_arcs(pd, eps, seed, n_steps=2000, deadline=None, tol=1e-6,

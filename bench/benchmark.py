@@ -7,7 +7,8 @@ Benchmarks of te_planner, all measured in one run on this machine.
    URDF (b).
 2. Planning cost against the grid size (in-process Planner), N = 100 .. 2000, and
    (2b) of pmp against its RK4 steps.
-3. Convergence of the direct method with the grid against the pmp cost.
+3. Convergence of the direct method with the grid against the pmp cost (from above on
+   the built-in arm, from below where velocity limits are active: the Panda).
 
 Run: scripts/bench   (or .venv/bin/python bench/benchmark.py [--repeats 7])
 """
@@ -133,6 +134,20 @@ def convergence_table():
             dt = time.perf_counter() - t0
             J = m.duration + eps2 * m.energy(pd)
             print(f'  {n:6d} {J:12.8f} {J / r.cost - 1:12.2e} {dt:9.2f}')
+    print('\n3b. direct method with active velocity limits (Panda 10 wp, eps^2 = 0.005), vs pmp')
+    _, panda, names, w = panda_case()
+    sub = panda.subset(names)
+    path = JointPath(w)
+    r = Planner(panda).plan(names, w, 0.005 ** 0.5, 'pmp')
+    print(f'  pmp J = {r.cost:.8f} ({r.method}, {r.diagnostics.get("shooting", "")})')
+    print(f'  {"N":>6} {"J direct":>12} {"J/J_pmp - 1":>12} {"time [s]":>9}')
+    for n in (250, 500, 1000, 2000):
+        pd = compute_path_dynamics(sub, path, path.grid(n))
+        t0 = time.perf_counter()
+        m = solve_direct(pd, 0.005 ** 0.5)
+        dt = time.perf_counter() - t0
+        J = m.duration + 0.005 * m.energy(pd)
+        print(f'  {n:6d} {J:12.8f} {J / r.cost - 1:12.2e} {dt:9.2f}')
 
 
 def main(argv=None):

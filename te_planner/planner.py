@@ -279,8 +279,9 @@ class Planner:
                 except PmpFailure as exc:
                     notes.append(f'multiple shooting with velocity arcs failed ({exc})')
                     sol, over = None, arcs[0][0]
-            else:
-                sol = solve_pmp(pd, eps, topp.duration, seed=seed, **kw)
+            else:   # with the seed at hand, multiple shooting first
+                sol = solve_pmp(pd, eps, topp.duration, seed=seed, multiple_first=bool(cache),
+                                **kw)
                 over = self._velocity_excess(model, path, pd, sol, settings)
             if over is not None:
                 notes.append(f'velocity limit active from s = {over:.3f}: shooting with '

@@ -241,7 +241,7 @@ def _shoot_eps(pd, eps2, lam1_guess, t_guess, n_steps, deadline, tol):
 
 
 def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuation_factor=0.2,
-              seed=None, segments=32):
+              seed=None, segments=32, multiple_first=False):
     """
     Time-energy optimal motion for eps > 0 by shooting on lam1(0).
 
@@ -251,31 +251,37 @@ def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuatio
     end residual, relative to the path length.
 
     Tried in turn: single shooting from the closed-form guess of lam1(0);
-    multiple shooting (``segments`` segments, Newton on the junction states)
-    seeded from the motion ``seed()`` returns (a coarse direct solution), for
-    long or slow motions whose costate dynamics make single shooting too
-    sensitive; continuation in eps^2 from 1 down to eps^2. Raises PmpFailure if
-    none converges.
+    multiple shooting (``segments`` segments, then twice as many) seeded from the
+    motion ``seed()`` returns (a coarse direct solution), for long or slow motions
+    whose costate dynamics make single shooting too sensitive (first, with
+    ``multiple_first``: when the seed is at hand anyway); continuation in eps^2 from
+    1 down to eps^2. Raises PmpFailure if none converges.
     """
     eps2 = float(eps) ** 2
     if not eps2 > 0:
         raise ValueError('solve_pmp needs eps > 0 (eps = 0 is the time-optimal problem)')
     t_guess = max(t_ref, _free_time_guess(pd, eps2))
     errors = []
-    try:
+
+    def single():
         return _shoot_eps(pd, eps2, None, t_guess, n_steps, deadline, tol)
-    except PmpFailure as exc:
-        errors.append(f'single shooting: {exc}')
-    if seed is not None:
-        try:
-            return _multiple_shooting_ladder(pd, eps2, seed(), segments, n_steps, deadline,
-                                             tol)
-        except PmpFailure as exc:
-            errors.append(f'multiple shooting: {exc}')
-    try:
+
+    def multiple():
+        return _multiple_shooting_ladder(pd, eps2, seed(), segments, n_steps, deadline, tol)
+
+    def continuation():
         return _continuation(pd, eps2, t_ref, n_steps, deadline, tol, continuation_factor)
-    except PmpFailure as exc:
-        errors.append(str(exc))
+
+    strategies = [('single shooting', single), ('multiple shooting', multiple)]
+    if seed is None:
+        strategies.pop()
+    elif multiple_first:
+        strategies.reverse()
+    for name, strategy in strategies + [('', continuation)]:
+        try:
+            return strategy()
+        except PmpFailure as exc:
+            errors.append(f'{name}: {exc}' if name else str(exc))
     raise PmpFailure('; '.join(errors))
 
 

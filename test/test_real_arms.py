@@ -89,21 +89,39 @@ def _zero_inertia_path(arm):
 
 
 def test_zero_inertia_point_against_direct(arm):
+    """
+    m_1(s) crosses zero, and there the maximum velocity curve dips (joint 1's limit bounds
+    sd, not sdd). At eps^2 >= 1e-3 the optimum stays below the dip and pmp solves it, with
+    few arcs and no chattering; at smaller eps^2 it touches the curve at the dip, which the
+    shooting does not solve (README, Limitations): the answer says so, comes from direct,
+    and is the optimum.
+    """
     path, pd = _zero_inertia_path(arm)
     m1 = pd.m[:, 0]
     assert m1.min() < 0 < m1.max()           # the path really has a zero-inertia point
-    for eps2 in (0.01, 0.001, 1e-4):
+    s_zero = pd.s[np.argmin(np.abs(m1))]
+    mvc = pd.max_velocity_curve(velocity_limits=False)
+    k_dip = 50 + int(np.argmin(mvc[50:-50]))
+    assert abs(pd.s[k_dip] - s_zero) < 0.01 and mvc[k_dip] < 0.5 * np.median(mvc)
+    for eps2 in (0.01, 0.001, 3e-4, 1e-4):
         r = Planner(arm).plan(['joint1', 'joint2'], path.waypoints, eps2 ** 0.5, 'pmp')
         assert r.success, r.message
         if eps2 >= 1e-3:
             assert r.method == 'pmp', r.message
+            assert len(r.diagnostics['arcs']) <= 3, r.diagnostics['arcs']
+            step = np.max(np.abs(np.diff(r.trajectory.tau, axis=0)) / arm.torque_limits)
+            assert step < 0.1          # per 10 ms sample: no chattering
         else:
-            # a torque bound arc through the zero-inertia point: the shooting is not solved
-            # there (known limitation, README); the answer says so and comes from direct
-            assert r.method == 'pmp' or 'answered by direct' in r.message, r.message
+            assert 'answered by direct' in r.message, r.message
+            # on the plan's own grid: the speed reaches the bottom of the dip
+            own = r.path_dynamics.max_velocity_curve(velocity_limits=False)
+            k = 50 + int(np.argmin(own[50:-50]))
+            assert 0.99 < np.sqrt(r.motion.x[k]) / own[k] <= 1 + 1e-6
         costs, limit, _ = direct_converged(arm, path.waypoints, eps2)
         assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
-        assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + 1e-6
+        # direct holds the limits at its grid points (3e-6 above between them, measured)
+        slack = 1e-6 if r.method == 'pmp' else 1e-4
+        assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + slack
 
 
 @pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),

@@ -239,3 +239,39 @@ def test_params_file_and_sigterm(tmp_path):
             stop_node(proc)
             isolate_ros()
     assert code == 0, log.read_text()
+
+
+def test_a_urdf_robot_from_robot_description(tmp_path):
+    """
+    A user's arm given the ROS way, URDF XML in robot_description (here from a params
+    file): the Panda's 7 arm joints planned with pmp, fingers held and not named, the
+    velocity limits ridden, and the trajectory contract kept.
+    """
+    from te_planner.examples import panda_sine_waypoints
+    from te_planner.model import example_robot_urdf
+    urdf_path = example_robot_urdf('panda_description/urdf/panda.urdf')
+    with open(urdf_path) as f:
+        urdf = f.read()
+    params = tmp_path / 'panda.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    robot_description: |\n' +
+                      ''.join(f'      {line}\n' for line in urdf.splitlines()))
+    panda = RobotModel.from_urdf(urdf)
+    arm = panda.subset(panda.joint_names[:7])
+    w = panda_sine_waypoints(arm)
+    isolate_ros(offset=3)
+    log = tmp_path / 'node.log'
+    with open(log, 'w') as f:
+        proc = start_node(['--params-file', str(params), '-p', f'sample_period:={PERIOD}'],
+                          stdout=f, stderr=f)
+    try:
+        with PlanClient(wait=60) as c:
+            r = c.plan(arm.joint_names, w.tolist(), 0.005 ** 0.5, 'pmp')
+    finally:
+        code = stop_node(proc)
+        isolate_ros()
+    assert code == 0, log.read_text()
+    assert r.success and r.method == 'pmp', r.message
+    assert 'velocity arcs' in r.message and 'velocity [' in r.message
+    _, _, qd, _ = check_contract(r.trajectory, w, model=arm)
+    # the shot's samples keep the velocity limits to its interpolation (1.3e-6 measured)
+    assert np.max(np.abs(qd) / arm.velocity_limits) <= 1 + 1e-5

@@ -251,9 +251,9 @@ class Planner:
         every velocity limit, so does the optimum. If it reaches one, a coarse direct
         solution is computed first, and where that rides a limit the motion is found by
         multiple shooting with those boundary arcs (if that fails: phase by phase,
-        solve_pmp_velocity). Otherwise single shooting (multiple shooting and
-        continuation as its fallbacks); if its motion breaks a velocity limit after all,
-        it is redone phase by phase.
+        solve_pmp_velocity). Otherwise solve_pmp: single shooting, multiple shooting
+        (first, if the seed was computed), continuation; if its motion breaks a velocity
+        limit after all, it is redone phase by phase.
         """
         cache = {}
 

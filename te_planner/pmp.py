@@ -753,6 +753,7 @@ def warm_up():
                       coef=coef, breaks=np.array([0.5]))
     sol = solve_pmp(pd, 0.5, 1.0, n_steps=200)
     sol.motion.state(sol.motion.t[:3])
+    _boundary(pd, 0, 0.5)      # the velocity-boundary helper of multiple shooting
 
 
 def solve_pmp_velocity(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, max_arcs=8):

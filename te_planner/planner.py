@@ -231,8 +231,9 @@ class Planner:
         if 'shooting_residual' in diag:
             msg.append(f'{diag["shooting"]}: residual {diag["shooting_residual"]:.1e}, '
                        f'max|H| {diag["max_abs_H"]:.1e}, {diag["shots"]} shots')
-            msg.append('arcs ' + ', '.join(f'{a} [{s0:.3f}, {s1:.3f}]'
-                                           for a, s0, s1 in diag['arcs']))
+            msg.append('arcs ' + ', '.join(
+                f'{a}{f" ({model.joint_names[j]})" if j >= 0 else ""} [{s0:.3f}, {s1:.3f}]'
+                for a, s0, s1, j in diag['arcs']))
         msg += notes
         eps_used = 0.0 if used == 'toppra' else eps
         return PlanResult(success=True, message='; '.join(msg), method=used, epsilon=eps_used,

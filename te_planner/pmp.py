@@ -69,15 +69,20 @@ class PmpSolution:
         return self.motion.energy()
 
     def arcs(self):
-        """[(name, s_start, s_end)] of the interior and bound arcs along the solution."""
+        """
+        [(name, s_start, s_end, joint)] of the interior, torque-bound and velocity-boundary
+        arcs along the solution; joint: the index of the joint whose velocity limit a
+        velocity arc rides (-1 for the others).
+        """
         arc = self.motion.arc
+        bj = self.motion.bjoint if self.motion.bjoint is not None else np.full(len(arc), -1)
         s = self.motion.y[:, 0]
         out = []
         start = 0
         for i in range(1, len(arc) + 1):
-            if i == len(arc) or arc[i] != arc[start]:
+            if i == len(arc) or arc[i] != arc[start] or bj[i] != bj[start]:
                 out.append((ARC_NAMES.get(int(arc[start]), 'inadmissible'), float(s[start]),
-                            float(s[min(i, len(arc) - 1)])))
+                            float(s[min(i, len(arc) - 1)]), int(bj[start])))
                 start = i
         return out
 

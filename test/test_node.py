@@ -271,7 +271,7 @@ def test_a_urdf_robot_from_robot_description(tmp_path):
         isolate_ros()
     assert code == 0, log.read_text()
     assert r.success and r.method == 'pmp', r.message
-    assert 'velocity arcs' in r.message and 'velocity [' in r.message
+    assert 'velocity arcs' in r.message and 'velocity (panda_joint' in r.message
     _, _, qd, _ = check_contract(r.trajectory, w, model=arm)
     # the shot's samples keep the velocity limits to its interpolation (1.3e-6 measured)
     assert np.max(np.abs(qd) / arm.velocity_limits) <= 1 + 1e-5

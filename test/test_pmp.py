@@ -58,7 +58,7 @@ def test_pmp_cost_matches_refined_direct_optimum(planner, arm, name, eps2):
 
 def test_some_case_has_an_active_torque_limit(planner):
     r = planner.plan(NAMES, ARM_PATHS['bend'], 1e-2, 'pmp')
-    arcs = [a for a, _, _ in r.diagnostics['arcs']]
+    arcs = [a for a, *_ in r.diagnostics['arcs']]
     assert 'upper' in arcs and 'lower' in arcs and 'interior' in arcs
     assert abs(r.diagnostics['max_torque_ratio'] - 1) < 1e-6
 

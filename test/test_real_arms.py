@@ -136,7 +136,7 @@ def test_active_velocity_limit_against_direct(arm, name, eps2):
     w = ARM_PATHS[name]
     r = Planner(slow).plan(['joint1', 'joint2'], w, eps2 ** 0.5, 'pmp')
     assert r.success and r.method == 'pmp', r.message
-    assert 'velocity arcs' in r.diagnostics['shooting'] and 'velocity [' in r.message
+    assert 'velocity arcs' in r.diagnostics['shooting'] and 'velocity (joint' in r.message
     qd = np.abs(r.trajectory.qd)
     assert np.max(qd) <= 2.0 * (1 + 1e-6) and np.max(qd) > 1.999     # active, and kept
     assert r.diagnostics['max_abs_H'] < 1e-4

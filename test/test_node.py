@@ -14,7 +14,8 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, Paramet
 from rcl_interfaces.srv import GetParameters, SetParameters
 
 from te_planner.client import PlanClient, path_msg, start_node, stop_node
-from te_planner.model import RobotModel
+from te_planner.examples import panda_sine_waypoints
+from te_planner.model import RobotModel, example_robot_urdf
 
 from conftest import ARM_PATHS
 from ros_helpers import TopicProbe, isolate_ros, node_fixture
@@ -247,8 +248,6 @@ def test_a_urdf_robot_from_robot_description(tmp_path):
     file): the Panda's 7 arm joints planned with pmp, fingers held and not named, the
     velocity limits ridden, and the trajectory contract kept.
     """
-    from te_planner.examples import panda_sine_waypoints
-    from te_planner.model import example_robot_urdf
     urdf_path = example_robot_urdf('panda_description/urdf/panda.urdf')
     with open(urdf_path) as f:
         urdf = f.read()

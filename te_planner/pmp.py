@@ -257,7 +257,8 @@ def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuatio
 
     Tried in turn: single shooting from the closed-form guess of lam1(0);
     multiple shooting (``segments`` segments, then twice as many) seeded from the
-    motion ``seed()`` returns (a coarse direct solution), for long or slow motions
+    motion ``seed(SEED_GRID_POINTS)`` returns (a coarse direct solution on that many
+    intervals), for long or slow motions
     whose costate dynamics make single shooting too sensitive (first, with
     ``multiple_first``: when the seed is at hand anyway); continuation in eps^2 from
     1 down to eps^2. Raises PmpFailure if none converges.
@@ -272,7 +273,8 @@ def solve_pmp(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, continuatio
         return _shoot_eps(pd, eps2, None, t_guess, n_steps, deadline, tol)
 
     def multiple():
-        return _multiple_shooting_ladder(pd, eps2, seed(), segments, n_steps, deadline, tol)
+        attempts = ((SEED_GRID_POINTS, segments), (SEED_GRID_POINTS, 2 * segments))
+        return _multiple_shooting_attempts(pd, eps2, seed, attempts, n_steps, deadline, tol)
 
     def continuation():
         return _continuation(pd, eps2, t_ref, n_steps, deadline, tol, continuation_factor)
@@ -547,25 +549,19 @@ def solve_pmp_arcs(pd, eps, seed, n_steps=2000, deadline=None, tol=1e-6,
     turn. Raises PmpFailure, naming every attempt, if none converges to an optimal
     structure (a negative jump is not).
     """
+    return _multiple_shooting_attempts(pd, float(eps) ** 2, seed, attempts, n_steps,
+                                       deadline, tol)
+
+
+def _multiple_shooting_attempts(pd, eps2, seed, attempts, n_steps, deadline, tol):
+    """Multiple shooting for each (seed intervals, segments) of ``attempts`` in turn, the
+    seed from ``seed(n)``; PmpFailure naming every attempt if none converges."""
     errors = []
     for n_grid, n_seg in attempts:
         try:
-            return _multiple_shooting(pd, float(eps) ** 2, seed(n_grid), n_seg, n_steps,
-                                      deadline, tol)
+            return _multiple_shooting(pd, eps2, seed(n_grid), n_seg, n_steps, deadline, tol)
         except PmpFailure as exc:
             errors.append(f'seed of {n_grid} intervals, {n_seg} segments: {exc}')
-    raise PmpFailure('; '.join(errors))
-
-
-def _multiple_shooting_ladder(pd, eps2, guess, segments, n_steps, deadline, tol):
-    """Multiple shooting with ``segments`` segments, then with twice as many (shorter
-    segments are less sensitive); PmpFailure naming both if neither converges."""
-    errors = []
-    for n_seg in (segments, 2 * segments):
-        try:
-            return _multiple_shooting(pd, eps2, guess, n_seg, n_steps, deadline, tol)
-        except PmpFailure as exc:
-            errors.append(f'{n_seg} segments: {exc}')
     raise PmpFailure('; '.join(errors))
 
 
@@ -708,21 +704,15 @@ def _initialize_segments(segs, sd_q, T):
 def _assemble(segs, Z, lam2_0, tol):
     """Record every segment of the converged multiple shot and join them into one motion."""
     pd = segs.pd
-    parts, t0, E0, hmax, end = [], 0.0, 0.0, 0.0, None
+    parts, hmax, end = [], 0.0, None
     for i in range(segs.M):
         out, rec = segs.run(i, Z, record=True)
-        status, nodes = out[0], out[1]
+        nodes = out[1]
         t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
-        t += t0
-        y[:, 4] += E0
-        first = 0 if i == 0 else 1      # the junction node is the previous segment's last
-        bj = np.where(arc == K.VELOCITY, segs.joint(i), -1)
-        parts.append((t[first:], y[first:], dy[first:], u[first:], arc[first:], H[first:],
-                      bj[first:]))
-        t0, E0 = t[-1], y[-1, 4]
+        parts.append((t, y, dy, u, arc, H, segs.joint(i)))
         hmax = max(hmax, float(np.max(np.abs(H))))
         end = out
-    t, y, dy, u, arc, H, bj = (np.concatenate([p[k] for p in parts]) for k in range(7))
+    t, y, dy, u, arc, H, bj = _join(parts)
     status, _, t_end, s_end, sd_end = end[:5]
     res = _end_residual(s_end, sd_end, t_end, pd.length)
     if res > tol:
@@ -737,6 +727,26 @@ def _assemble(segs, Z, lam2_0, tol):
                        max_abs_H=hmax, shots=segs.shots,
                        method='multiple shooting' + (f' ({n_arcs} velocity arcs)'
                                                      if n_arcs else ''))
+
+
+def _join(parts):
+    """
+    One motion's node arrays (t, y, dy, u, arc, H, bjoint) from consecutive shot pieces
+    [(t, y, dy, u, arc, H, joint)], each recorded from t = 0 and E = 0 and starting on
+    the previous one's last node (kept once); joint: the velocity boundary the piece
+    starts on (-1: none), recorded where its arc is VELOCITY.
+    """
+    out = [[] for _ in range(7)]
+    t0, E0 = 0.0, 0.0
+    for n_part, (t, y, dy, u, arc, H, joint) in enumerate(parts):
+        first = 0 if n_part == 0 else 1
+        y = y.copy()
+        y[:, 4] += E0
+        for k, x in enumerate((t + t0, y, dy, u, arc, H,
+                               np.where(arc == K.VELOCITY, joint, -1))):
+            out[k].append(x[first:])
+        t0, E0 = out[0][-1][-1], out[1][-1][-1, 4]
+    return tuple(np.concatenate(x) for x in out)
 
 
 def _free_time_guess(pd, eps2):
@@ -855,28 +865,11 @@ def solve_pmp_velocity(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, ma
         parts.append((t[:k + 1], y[:k + 1], dy[:k + 1], u[:k + 1], arc[:k + 1], H[:k + 1],
                       joint))
         s_k = y[k, 0]
-        dq_k, ddq_k = pd_dq(pd, np.array([s_k]))[0, i], pd_ddq(pd, np.array([s_k]))[0, i]
-        sd_k = v[i] / abs(dq_k)
-        dV = -v[i] * np.sign(dq_k) * ddq_k / dq_k ** 2
+        sd_k, dV = _boundary(pd, i, s_k)
         start = (s_k, sd_k, y[k, 2], y[k, 3], i, dV)
     else:
         raise PmpFailure(f'more than {max_arcs} velocity boundary arcs')
-    # join the phases
-    T, Y, DY, U, A, HH, BJ = [], [], [], [], [], [], []
-    t0, E0 = 0.0, 0.0
-    for n_part, (t, y, dy, u, arc, H, joint) in enumerate(parts):
-        first = 0 if n_part == 0 else 1
-        y = y.copy()
-        y[:, 4] += E0
-        T.append(t[first:] + t0)
-        Y.append(y[first:])
-        DY.append(dy[first:])
-        U.append(u[first:])
-        A.append(arc[first:])
-        HH.append(H[first:])
-        BJ.append(np.where(arc[first:] == K.VELOCITY, joint, -1))
-        t0, E0 = T[-1][-1], Y[-1][-1, 4]
-    t, y, dy, u, arc, H, bj = (np.concatenate(x) for x in (T, Y, DY, U, A, HH, BJ))
+    t, y, dy, u, arc, H, bj = _join(parts)
     y[-1, 1] = 0.0
     motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bj)
     return PmpSolution(motion=motion, lam1=float(parts[0][1][0, 2]), lam2=lam2_0,
@@ -890,12 +883,4 @@ def pd_dq(pd, s):
     k = pd.interval(s)
     d = (s - pd.s[k])[:, None]
     c = pd.coef[k][:, :, 3 * pd.n:4 * pd.n]
-    return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
-
-
-def pd_ddq(pd, s):
-    """q''(s) (K, n) from the path-dynamics splines."""
-    k = pd.interval(s)
-    d = (s - pd.s[k])[:, None]
-    c = pd.coef[k][:, :, 4 * pd.n:5 * pd.n]
     return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))

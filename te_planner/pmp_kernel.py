@@ -88,9 +88,14 @@ def boundary(grid, coef, vst, j, s):
     k = min(max(np.searchsorted(grid, s, side='right') - 1, 0), grid.shape[0] - 2)
     d = s - grid[k]
     dq = _column(coef, k, 3 * n + j, d)
-    ddq = _column(coef, k, 4 * n + j, d)
+    return vst[j] / abs(dq), _boundary_slope(vst[j], dq, _column(coef, k, 4 * n + j, d))
+
+
+@njit(cache=True)
+def _boundary_slope(v, dq, ddq):
+    """dV/ds of a velocity boundary V = v / |dq|: -v sign(dq) ddq / dq^2."""
     sg = 1.0 if dq > 0.0 else -1.0
-    return vst[j] / abs(dq), -vst[j] * sg * ddq / (dq * dq)
+    return -v * sg * ddq / (dq * dq)
 
 
 @njit(cache=True)
@@ -151,9 +156,7 @@ def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, de
     if bj >= 0:
         # riding joint bj's velocity boundary: u = dV/ds sd, while the interior
         # control would go faster (its multiplier -(dL/du + lam2) >= 0)
-        dqb = val[3 * n + bj]
-        sg = 1.0 if dqb > 0.0 else -1.0
-        ub = -vst[bj] * sg * val[4 * n + bj] / (dqb * dqb) * sd
+        ub = _boundary_slope(vst[bj], val[3 * n + bj], val[4 * n + bj]) * sd
         if u_int >= ub and lo <= ub <= hi:
             for i in range(n):
                 tau[i] = val[i] * ub + val[n + i] * x + val[2 * n + i]
@@ -219,7 +222,7 @@ def rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, k, kmax, val, der, tau, dy):
         ddq = val[4 * n + i]
         dddq = der[4 * n + i]
         sg = 1.0 if dq > 0.0 else -1.0
-        dV = -vst[i] * sg * ddq / (dq * dq)
+        dV = _boundary_slope(vst[i], dq, ddq)
         ddV = -vst[i] * sg * (dddq * dq - 2.0 * ddq * ddq) / (dq * dq * dq)
         w = dL_du + lam2
         dL_ds += w * ddV * sd

@@ -79,11 +79,17 @@ def panda_case():
     return urdf, panda, names, panda_sine_waypoints(panda.subset(names))
 
 
+def inprocess_cases():
+    """(name, model, joint names, waypoints) of the in-process tables: the built-in arm's
+    S-curve and the Panda path."""
+    _, panda, names, w = panda_case()
+    return [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2]),
+            ('panda 10 wp', panda, names, w)]
+
+
 def grid_table():
     print('\n2. planning time [ms] against the grid size (in-process, median of 3)')
-    cases = [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2])]
-    _, panda, names, w = panda_case()
-    cases.append(('panda 10 wp', panda, names, w))
+    cases = inprocess_cases()
     print(f'{"case":>12} {"N":>6} {"toppra":>8} {"pmp":>8} {"pmp/toppra":>10} {"pmp used":>9}')
     for name, model, names, w in cases:
         planner = Planner(model)
@@ -103,9 +109,7 @@ def grid_table():
 def steps_table():
     print('\n2b. pmp planning time [ms] against pmp_steps (RK4 steps; in-process, N = 1000, '
           'median of 3)')
-    _, panda, names, w = panda_case()
-    cases = [('arm s-curve', RobotModel.builtin(), ARM_CASES[1][1], ARM_CASES[1][2]),
-             ('panda 10 wp', panda, names, w)]
+    cases = inprocess_cases()
     print(f'{"case":>12} {"steps":>6} {"pmp":>8} {"J pmp":>12} {"pmp used":>9}')
     for name, model, names, w in cases:
         planner = Planner(model)

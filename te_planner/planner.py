@@ -267,7 +267,7 @@ class Planner:
         kw = dict(n_steps=settings.pmp_steps, deadline=deadline, tol=settings.tolerance)
         try:
             sol, over = None, None
-            arcs = seed_arcs(pd, seed()) if pd.v_max is not None and seed_arcs(pd, topp) else []
+            arcs = seed_arcs(pd, seed()) if seed_arcs(pd, topp) else []
             if arcs:
                 names = ', '.join(sorted({model.joint_names[j] for _, _, j in arcs}))
                 notes.append(f'velocity limits active ({len(arcs)} arc(s), joints {names}): '

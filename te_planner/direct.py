@@ -105,6 +105,12 @@ class _Rows:
         self.b.append(np.broadcast_to(np.asarray(rhs, float), (count,)))
         self.n += count
 
+    def matrix(self, nz):
+        """The rows as a sparse (rows, nz) matrix."""
+        return sparse.coo_matrix((np.concatenate(self.v), (np.concatenate(self.r),
+                                                           np.concatenate(self.c))),
+                                 shape=(self.n, nz)).tocsr()
+
 
 def _socp(pd, eps2):
     """
@@ -125,16 +131,16 @@ def _socp(pd, eps2):
     left, right = k - 1, k                      # columns of x_k and x_k+1 (if interior)
     has_l, has_r = k >= 1, k <= N - 2
 
-    def node_terms(coef_l, coef_r):
-        """Terms of coef_l * x_k + coef_r * x_k+1 over the intervals k (N rows)."""
-        return [(np.where(has_l, left, 0), np.where(has_l, coef_l, 0.0)),
-                (np.where(has_r, right, 0), np.where(has_r, coef_r, 0.0))]
+    def node_terms(coef_l, coef_r, first=0):
+        """Terms of coef_l * x_k + coef_r * x_k+1 over the intervals k (N rows); with
+        first = N - 1 the same of c_k, c_k+1."""
+        return [(np.where(has_l, first + left, 0), np.where(has_l, coef_l, 0.0)),
+                (np.where(has_r, first + right, 0), np.where(has_r, coef_r, 0.0))]
 
     lin = _Rows()                               # A z <= b (the nonnegative cone)
     lin.add(nz, [(np.arange(nz), -1.0)], 0.0)   # every variable >= 0
     # v_k <= (c_k + c_k+1) / 2
-    lin.add(N, [(iv, 1.0), (np.where(has_l, N - 1 + left, 0), np.where(has_l, -0.5, 0.0)),
-                (np.where(has_r, N - 1 + right, 0), np.where(has_r, -0.5, 0.0))], 0.0)
+    lin.add(N, [(iv, 1.0)] + node_terms(-0.5, -0.5, first=N - 1), 0.0)
     # velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
     # exceed it); only bounds that can bind: far above the torque-limited speed they
     # would only add large numbers to the problem
@@ -185,8 +191,8 @@ def _socp(pd, eps2):
         order.append(start + np.arange(dim)[None, :] * count + np.arange(count)[:, None])
         start += count * dim
     order = np.concatenate([o.ravel() for o in order])
-    A_lin = _matrix(lin, nz)
-    A_soc = _matrix(soc, nz)[order]
+    A_lin = lin.matrix(nz)
+    A_soc = soc.matrix(nz)[order]
     b_soc = np.concatenate(soc.b)[order]
     A = sparse.vstack([A_lin, A_soc]).tocsc()
     A.eliminate_zeros()    # the placeholders of x_0 = x_N = 0
@@ -196,13 +202,6 @@ def _socp(pd, eps2):
         cones += [clarabel.SecondOrderConeT(dim)] * count
     P = sparse.csc_matrix((nz, nz))
     return P, q, A, b, cones, N - 1
-
-
-def _matrix(rows, nz):
-    r = np.concatenate(rows.r) if rows.r else np.zeros(0, int)
-    c = np.concatenate(rows.c) if rows.c else np.zeros(0, int)
-    v = np.concatenate(rows.v) if rows.v else np.zeros(0)
-    return sparse.coo_matrix((v, (r, c)), shape=(rows.n, nz)).tocsr()
 
 
 def _torque_scale(pd, eps2):

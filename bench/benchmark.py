@@ -20,6 +20,7 @@ import statistics
 import sys
 import time
 
+import numpy as np
 
 from te_planner.client import PlanClient, start_node, stop_node
 from te_planner.model import RobotModel, example_robot_urdf
@@ -28,6 +29,7 @@ from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.direct import solve_direct
 from te_planner.examples import panda_sine_waypoints
 from te_planner.planner import Planner, PlannerSettings
+from te_planner.sampling import sample_trajectory
 
 ARM_CASES = [
     ('arm bend', ['joint1', 'joint2'], [[0.0, 0.0], [1.0, 0.5], [1.5, 1.5]]),
@@ -144,14 +146,17 @@ def convergence_table():
     path = JointPath(w)
     r = Planner(panda).plan(names, w, 0.005 ** 0.5, 'pmp')
     print(f'  pmp J = {r.cost:.8f} ({r.method}, {r.diagnostics.get("shooting", "")})')
-    print(f'  {"N":>6} {"J direct":>12} {"J/J_pmp - 1":>12} {"time [s]":>9}')
+    print(f'  {"N":>6} {"J direct":>12} {"J/J_pmp - 1":>12} {"time [s]":>9} '
+          f'{"max qd/v_max - 1 (1 ms samples)":>32}')
     for n in (250, 500, 1000, 2000):
         pd = compute_path_dynamics(sub, path, path.grid(n))
         t0 = time.perf_counter()
         m = solve_direct(pd, 0.005 ** 0.5)
         dt = time.perf_counter() - t0
         J = m.duration + 0.005 * m.energy(pd)
-        print(f'  {n:6d} {J:12.8f} {J / r.cost - 1:12.2e} {dt:9.2f}')
+        qd = sample_trajectory(sub, path, m, 0.001).qd
+        over = np.max(np.abs(qd) / sub.velocity_limits) - 1
+        print(f'  {n:6d} {J:12.8f} {J / r.cost - 1:12.2e} {dt:9.2f} {over:32.2e}')
 
 
 def main(argv=None):

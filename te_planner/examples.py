@@ -1,4 +1,4 @@
-"""Example paths shared by the benchmark, the tests and the README (no ROS here)."""
+"""Example paths shared by the benchmarks and the tests (no ROS here)."""
 
 import numpy as np
 
@@ -13,3 +13,18 @@ def panda_sine_waypoints(model, k=10):
     span = 0.5 * (model.position_upper - model.position_lower)
     phase = np.linspace(0.0, 2.0, k)[:, None] * (1 + np.arange(model.n))
     return mid + 0.25 * span * np.sin(phase)
+
+
+def random_walk_waypoints(model, names, k, seed):
+    """
+    k waypoints of the joints ``names`` of ``model`` inside their limits (and +-pi): a
+    smooth random walk from mid-range, reproducible from ``seed`` (the real-arm test
+    set).
+    """
+    sub = model.subset(names)
+    lo, hi = sub.position_lower, sub.position_upper
+    lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    rng = np.random.default_rng(seed)
+    steps = rng.uniform(-1, 1, (k, len(names))) * 0.6 / np.sqrt(k)
+    return np.clip(mid + half * np.cumsum(steps, axis=0), lo + 0.1 * half, hi - 0.1 * half)

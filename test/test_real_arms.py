@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from te_planner import pmp_kernel
-from te_planner.examples import panda_sine_waypoints
+from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
@@ -27,17 +27,6 @@ def ur5():
     return RobotModel.from_urdf_file(example_robot_urdf('ur_description/urdf/ur5_robot.urdf'))
 
 
-def waypoints(model, names, k, seed):
-    """k waypoints inside the joint limits: a smooth random walk from mid-range."""
-    sub = model.subset(names)
-    lo, hi = sub.position_lower, sub.position_upper
-    lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
-    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    rng = np.random.default_rng(seed)
-    steps = rng.uniform(-1, 1, (k, len(names))) * 0.6 / np.sqrt(k)
-    return np.clip(mid + half * np.cumsum(steps, axis=0), lo + 0.1 * half, hi - 0.1 * half)
-
-
 def test_urdf_joints_limits_and_gravity(panda, ur5):
     assert panda.joint_names[:7] == [f'panda_joint{i}' for i in range(1, 8)]
     assert panda.n == 9 and panda.gravity
@@ -52,7 +41,7 @@ def test_a_request_names_a_subset(panda):
     names = panda.joint_names[:7]
     held = RobotModel(panda.pin_model, hold_positions={'panda_finger_joint1': 0.03,
                                                         'panda_finger_joint2': 0.03})
-    r = Planner(held).plan(names, waypoints(panda, names, 5, 0), 0.1, 'pmp')
+    r = Planner(held).plan(names, random_walk_waypoints(panda, names, 5, 0), 0.1, 'pmp')
     assert r.success, r.message
     assert r.joint_names == names and r.trajectory.q.shape[1] == 7
     sub = held.subset(names)
@@ -67,7 +56,7 @@ CASES = [('panda', k, e2) for k in (5, 10, 20) for e2 in (0.01, 0.001)] + \
 def test_real_arm_optimum_and_limits(request, robot, k, eps2):
     model = request.getfixturevalue(robot)
     names = model.joint_names[:7] if robot == 'panda' else model.joint_names
-    w = waypoints(model, names, k, seed=k)
+    w = random_walk_waypoints(model, names, k, seed=k)
     r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp')
     assert r.success, r.message
     assert r.method == 'pmp' or 'answered by direct' in r.message

@@ -732,19 +732,23 @@ def _assemble(segs, Z, lam2_0, tol):
 def _join(parts):
     """
     One motion's node arrays (t, y, dy, u, arc, H, bjoint) from consecutive shot pieces
-    [(t, y, dy, u, arc, H, joint)], each recorded from t = 0 and E = 0 and starting on
-    the previous one's last node (kept once); joint: the velocity boundary the piece
-    starts on (-1: none), recorded where its arc is VELOCITY.
+    [(t, y, dy, u, arc, H, joint)], each recorded from t = 0 and E = 0 and starting where
+    the previous one ends; joint: the velocity boundary the piece starts on (-1: none),
+    recorded where its arc is VELOCITY.
+
+    A junction keeps both nodes, at the same time: the end of one piece and the start of
+    the next. The state is continuous there but the costates jump at a boundary entry
+    (and differ by the junction residual elsewhere), so an interval between nodes never
+    spans two pieces: every state between nodes is interpolated within its own piece.
     """
     out = [[] for _ in range(7)]
     t0, E0 = 0.0, 0.0
-    for n_part, (t, y, dy, u, arc, H, joint) in enumerate(parts):
-        first = 0 if n_part == 0 else 1
+    for t, y, dy, u, arc, H, joint in parts:
         y = y.copy()
         y[:, 4] += E0
         for k, x in enumerate((t + t0, y, dy, u, arc, H,
                                np.where(arc == K.VELOCITY, joint, -1))):
-            out[k].append(x[first:])
+            out[k].append(x)
         t0, E0 = out[0][-1][-1], out[1][-1][-1, 4]
     return tuple(np.concatenate(x) for x in out)
 

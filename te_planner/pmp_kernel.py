@@ -445,3 +445,72 @@ def control_many(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, bjoint):
         u[i], arc[i], _, k = control(grid, coef, tau_lo, tau_hi, vst, eps2, s[i], sd[i],
                                      lam2[i], k, grid.shape[0], val, der, tau)
     return u, arc
+
+
+@njit(cache=True)
+def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out, s_out, sd_out,
+          u_out):
+    """
+    States of a recorded shot at the times t_out (increasing): (s, sd, u) into s_out,
+    sd_out, u_out.
+
+    Each is integrated from the node before it, with the control law of that node's arc
+    (bjoint: the velocity boundary it rides, -1: none), as the shot itself was: one RK4
+    step, or NSUB sub-steps of the node interval where the law switches inside it (the
+    law differs at its two nodes). Where two nodes share a time (a junction of shot
+    pieces) the later one is used. A time at or after the last node gives that node.
+    """
+    n = tau_lo.shape[0]
+    vst = vst.copy()
+    val = np.empty(5 * n)
+    der = np.empty(5 * n)
+    tau = np.empty(n)
+    y = np.empty(5)
+    yn = np.empty(5)
+    k1 = np.empty(5)
+    k2 = np.empty(5)
+    k3 = np.empty(5)
+    k4 = np.empty(5)
+    tmp = np.empty(5)
+    K = t_nodes.shape[0]
+    KMAX = grid.shape[0] - 2
+    node = 0
+    kk = 0
+    for i in range(t_out.shape[0]):
+        t = t_out[i]
+        while node < K - 2 and t_nodes[node + 1] <= t:
+            node += 1
+        last = t >= t_nodes[K - 1]
+        base = K - 1 if last else node
+        vst[n] = bjoint[base]
+        for c in range(5):
+            y[c] = y_nodes[base, c]
+        span = 0.0 if last else t - t_nodes[node]
+        kmax = KMAX
+        if span > 0.0:
+            # the polynomial of the interval before the next node (a step may end on a
+            # waypoint, where the derivatives of the path dynamics jump)
+            kmax = min(max(np.searchsorted(grid, y_nodes[node + 1, 0]) - 1, 0), KMAX)
+            _, arc0, _, kk, j0 = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y_nodes[node + 1],
+                                     kk, kmax, val, der, tau, k1)
+            u, arc, _, kk, j = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, kk, kmax, val, der,
+                                   tau, k1)
+            h = t_nodes[node + 1] - t_nodes[node]
+            if arc0 != arc or j0 != j:
+                h /= NSUB
+            while span > 0.0:
+                step = min(h, span)
+                kk = _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, step, kk, kmax, val, der,
+                          tau, k1, k2, k3, k4, tmp, yn)
+                for c in range(5):
+                    y[c] = yn[c]
+                span -= step
+                if span <= 1e-15 * h:
+                    break
+                _, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, kk, kmax, val,
+                                     der, tau, k1)
+        u, _, _, kk, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, kk, kmax, val, der, tau,
+                             k1)
+        s_out[i] = y[0]
+        sd_out[i] = max(y[1], 0.0)
+        u_out[i] = u

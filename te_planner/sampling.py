@@ -6,10 +6,10 @@ A *motion* is s(t) on [0, t_f] from rest to rest. Two kinds:
 - :class:`GridMotion`: sd^2 given on the s grid with constant sdd on each
   interval (TOPP-RA and the direct method). Time is exact for that profile:
   dt_k = 2 h_k / (sd_k + sd_k+1).
-- :class:`ShotMotion`: the nodes of the PMP integration (t, s, sd, lam2 and
-  their time derivatives). States between nodes come from cubic Hermite
-  interpolation; sdd is the optimal control law at the interpolated state, so
-  it is continuous wherever the PMP control is.
+- :class:`ShotMotion`: the nodes of the PMP integration (t, s, sd, lam1, lam2,
+  E and their time derivatives). A state between nodes is integrated from the
+  node before it with that node's control law (interior, torque bound,
+  velocity boundary), so sdd is the PMP control of the arc the motion is on.
 
 :func:`sample_trajectory` turns a motion into joint positions, velocities,
 accelerations and efforts, the efforts from inverse dynamics of the model at
@@ -94,31 +94,24 @@ class ShotMotion:
     def duration(self):
         return float(self.t[-1])
 
-    def _node(self, t):
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        return t, np.clip(np.searchsorted(self.t, t, side='right') - 1, 0, len(self.t) - 2)
-
-    def _hermite(self, t, col):
-        t, k = self._node(t)
-        h = self.t[k + 1] - self.t[k]
-        r = (t - self.t[k]) / h
-        y0, y1 = self.y[k, col], self.y[k + 1, col]
-        d0, d1 = self.dy[k, col] * h, self.dy[k + 1, col] * h
-        r2, r3 = r * r, r * r * r
-        return ((2 * r3 - 3 * r2 + 1) * y0 + (r3 - 2 * r2 + r) * d0 + (-2 * r3 + 3 * r2) * y1
-                + (r3 - r2) * d1)
-
     def state(self, t):
-        """(s, sd, sdd) at times t (K,); sdd from the control law at the interpolated state."""
-        s = self._hermite(t, 0)
-        sd = np.maximum(self._hermite(t, 1), 0.0)
-        lam2 = self._hermite(t, 3)
+        """
+        (s, sd, sdd) at times t (K,), each integrated from the node before it with the
+        control law of that node's arc (pmp_kernel.dense): the motion itself, not an
+        interpolation of it, so every sample has the control of the arc it is on.
+        """
+        t = np.asarray(t, dtype=float)
+        order = np.argsort(t, kind='stable')
+        s, sd, u = np.empty(len(t)), np.empty(len(t)), np.empty(len(t))
         pd = self.pd
-        _, k = self._node(t)
-        bj = np.full(len(k), -1.0) if self.bjoint is None else self.bjoint[k].astype(float)
-        u, _ = pmp_kernel.control_many(pd.s, pd.coef, pd.tau_lo, pd.tau_hi,
-                                       pd.velocity_state(), self.eps2, s, sd, lam2, bj)
-        return s, sd, u
+        bj = np.full(len(self.t), -1, dtype=np.int64) if self.bjoint is None else \
+            self.bjoint.astype(np.int64)
+        pmp_kernel.dense(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), self.eps2,
+                         self.t, self.y, bj, np.clip(t[order], 0.0, self.duration), s, sd, u)
+        out = [np.empty(len(t)) for _ in range(3)]
+        for o, v in zip(out, (s, sd, u)):
+            o[order] = v
+        return tuple(out)
 
     def energy(self, pd=None):
         return float(self.y[-1, 4])

@@ -17,6 +17,7 @@ with success = False, never exceptions.
 """
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -29,7 +30,7 @@ from .path import JointPath
 from .path_dynamics import compute_path_dynamics
 from .pmp import (SEED_GRID_POINTS, PlanningTimeout, PmpFailure, seed_arcs, solve_pmp,
                   solve_pmp_arcs, solve_pmp_velocity)
-from .sampling import sample_trajectory
+from .sampling import check_samples, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
@@ -37,6 +38,15 @@ MAX_EPSILON = 100.0
 
 class PlanningError(ValueError):
     """A request that cannot be planned; the message says which field and value."""
+
+
+class SampleCheckError(RuntimeError):
+    """The published samples disagree with the motion or the cost (a bug: strict_checks)."""
+
+
+# TE_PLANNER_STRICT_CHECKS=1 (the test suite sets it) makes a failed sample check fail the
+# request as an internal error; otherwise the answer says so in its message
+STRICT_CHECKS = os.environ.get('TE_PLANNER_STRICT_CHECKS', '') == '1'
 
 
 @dataclass(frozen=True)
@@ -48,7 +58,10 @@ class PlannerSettings:
     the path grid (TOPP-RA, direct, and the path-dynamics splines of pmp);
     pmp_steps: RK4 steps over the motion; sample_period [s] of the output;
     max_waypoints: cap on the waypoints of one request; planning_timeout [s]
-    (0: none); tolerance: relative tolerance for limits and end residuals.
+    (0: none); tolerance: relative tolerance for limits and end residuals;
+    strict_checks: a failed check of the published samples
+    (:func:`te_planner.sampling.check_samples`) fails the request as an internal
+    error instead of being reported in the message.
     """
 
     epsilon: float = 0.1
@@ -59,6 +72,7 @@ class PlannerSettings:
     max_waypoints: int = 1000
     planning_timeout: float = 10.0
     tolerance: float = 1e-6
+    strict_checks: bool = STRICT_CHECKS
 
 
 @dataclass
@@ -121,6 +135,9 @@ class Planner:
             result = self._plan(joint_names, waypoints, epsilon, method, settings, start)
         except (PlanningError, ModelError) as exc:
             result = PlanResult(success=False, message=str(exc))
+        except SampleCheckError as exc:
+            result = PlanResult(success=False, message='internal error: the published samples '
+                                f'fail their check: {exc}')
         except Exception as exc:  # a bug must not take the caller down: report it
             result = PlanResult(success=False, message=f'internal error: {exc!r}')
         result.planning_time = time.monotonic() - start
@@ -221,7 +238,16 @@ class Planner:
         else:
             motion = self._direct(pd, eps, diag, deadline, settings)
         energy = motion.energy(pd)
+        eps_used = 0.0 if used == 'toppra' else eps
         traj = sample_trajectory(model, path, motion, settings.sample_period)
+        check = check_samples(path, motion, traj, eps_used ** 2, motion.duration +
+                              eps_used ** 2 * energy)
+        diag['sample_check'] = check
+        if not check.ok:
+            if settings.strict_checks:
+                raise SampleCheckError(check.describe(model.joint_names))
+            notes.append('WARNING, the published samples fail their check: '
+                         + check.describe(model.joint_names))
         diag['max_torque_ratio'] = float(np.max(np.abs(traj.tau) / model.torque_limits))
         diag['max_velocity_ratio'] = float(np.max(np.abs(traj.qd) / model.velocity_limits))
         t_f = motion.duration
@@ -235,7 +261,6 @@ class Planner:
                 f'{a}{f" ({model.joint_names[j]})" if j >= 0 else ""} [{s0:.3f}, {s1:.3f}]'
                 for a, s0, s1, j in diag['arcs']))
         msg += notes
-        eps_used = 0.0 if used == 'toppra' else eps
         return PlanResult(success=True, message='; '.join(msg), method=used, epsilon=eps_used,
                           motion_time=t_f, energy=energy, cost=t_f + eps_used ** 2 * energy,
                           time_optimal_time=topp.duration, joint_names=list(model.joint_names),

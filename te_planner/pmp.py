@@ -240,7 +240,7 @@ def _shoot_eps(pd, eps2, lam1_guess, t_guess, n_steps, deadline, tol):
             f'the motion ends {s_end - pd.length:+.3g} from the end of the path with speed '
             f'{sd_end:.3g} (tolerance {tol:.1g} of the path length)')
     t, y, dy, u, arc, H = (r[:nodes].copy() for r in rec)
-    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2)
+    motion = _motion(pd, eps2, t, y, dy, u, arc, H)
     return PmpSolution(motion=motion, lam1=lam1, lam2=lam2, residual_s=abs(s_end - pd.length),
                        residual_sd=sd_end, max_abs_H=float(np.max(np.abs(H))), shots=shots)
 
@@ -718,15 +718,34 @@ def _assemble(segs, Z, lam2_0, tol):
     if res > tol:
         raise PmpFailure(f'multiple shooting ends {s_end - pd.length:+.3g} from the end of the '
                          f'path with speed {sd_end:.3g}')
-    y[-1, 1] = 0.0
-    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=segs.eps2,
-                        bjoint=bj if np.any(bj >= 0) else None)
+    motion = _motion(pd, segs.eps2, t, y, dy, u, arc, H, bj)
     n_arcs = sum(1 for j in segs.joints if j >= 0)
     return PmpSolution(motion=motion, lam1=float(Z[0]), lam2=lam2_0,
                        residual_s=abs(s_end - pd.length), residual_sd=sd_end,
                        max_abs_H=hmax, shots=segs.shots,
                        method='multiple shooting' + (f' ({n_arcs} velocity arcs)'
                                                      if n_arcs else ''))
+
+
+def _motion(pd, eps2, t, y, dy, u, arc, H, bjoint=None):
+    """
+    The ShotMotion of a converged shot's nodes, its last node made the rest point.
+
+    A shot that passes s_f with the (tolerated) speed sd_f > 0 and u < 0 is continued to
+    its stop, sd_f / |u| later (s moves by sd_f^2 / (2 |u|), far below the tolerance), so
+    the motion ends at rest without a jump in speed.
+    """
+    y = y.copy()
+    t = t.copy()
+    if y[-1, 1] > 0 and u[-1] < 0:
+        dt = y[-1, 1] / -u[-1]
+        t[-1] += dt
+        y[-1, 0] += 0.5 * y[-1, 1] * dt
+        y[-1, 2:] += dy[-1, 2:] * dt
+    y[-1, 1] = 0.0
+    if bjoint is not None and not np.any(bjoint >= 0):
+        bjoint = None
+    return ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bjoint)
 
 
 def _join(parts):
@@ -873,9 +892,7 @@ def solve_pmp_velocity(pd, eps, t_ref, n_steps=2000, deadline=None, tol=1e-6, ma
         start = (s_k, sd_k, y[k, 2], y[k, 3], i, dV)
     else:
         raise PmpFailure(f'more than {max_arcs} velocity boundary arcs')
-    t, y, dy, u, arc, H, bj = _join(parts)
-    y[-1, 1] = 0.0
-    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bj)
+    motion = _motion(pd, eps2, *_join(parts))
     return PmpSolution(motion=motion, lam1=float(parts[0][1][0, 2]), lam2=lam2_0,
                        residual_s=abs(s_end - s_f), residual_sd=sd_end,
                        max_abs_H=float(np.max(np.abs(H))), shots=shots,

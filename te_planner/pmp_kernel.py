@@ -386,6 +386,16 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             for i in range(5):
                 y[i] = ye[i]
             if status == STOPPED:
+                # the rest point of the last step's polynomial to first order (the Newton
+                # iteration above leaves sd at ~1e-10, not 0)
+                uu, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der,
+                                      tau, k2)
+                if uu < 0.0:
+                    dt_stop = y[1] / -uu
+                    t += dt_stop
+                    y[0] += 0.5 * y[1] * dt_stop
+                    for i in range(2, 5):
+                        y[i] += k2[i] * dt_stop
                 y[1] = 0.0
             u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der, tau,
                                     k1)

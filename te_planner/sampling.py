@@ -158,3 +158,106 @@ def sample_trajectory(model, path, motion, period):
     qd[-1] = 0.0
     tau = model.rnea_many(q, qd, qdd)
     return SampledTrajectory(t=t, q=q, qd=qd, qdd=qdd, tau=tau, s=s, sd=sd, sdd=sdd)
+
+
+# the check run on every answer: accelerations against the velocity derivative within this
+# fraction of each joint's largest acceleration; the cost from the samples within this
+# relative error of the reported one (plus the quadrature's own error estimate)
+ACCELERATION_TOLERANCE = 1e-3
+COST_TOLERANCE = 2e-5
+
+
+@dataclass
+class SampleCheck:
+    """
+    How far a sampled trajectory is from the motion and the cost reported with it
+    (:func:`check_samples`).
+
+    cost: t_f + eps^2 * trapezoid(tau^T W tau) over the samples [s]; cost_error: its
+    relative difference to the reported cost; cost_tolerance: the bound on that
+    difference; acceleration_error: the largest |qdd - d(qd)/dt| over the samples,
+    relative to that joint's largest |qdd|; at: (t [s], joint index) where it is.
+    """
+
+    cost: float
+    cost_error: float
+    cost_tolerance: float
+    acceleration_error: float
+    at: tuple
+
+    @property
+    def ok(self):
+        return (self.cost_error <= self.cost_tolerance
+                and self.acceleration_error <= ACCELERATION_TOLERANCE)
+
+    def describe(self, joint_names):
+        t, j = self.at
+        return (f'cost from the samples {self.cost:.9g} s is {self.cost_error:.2e} from the '
+                f'reported cost (tolerance {self.cost_tolerance:.1e}); accelerations within '
+                f'{self.acceleration_error:.2e} of the velocity derivative (tolerance '
+                f'{ACCELERATION_TOLERANCE:.0e}; worst at t = {t:.6g} s, joint '
+                f'{joint_names[j]!r})')
+
+
+def check_samples(path, motion, traj, eps2, cost, weights=None):
+    """
+    Check that ``traj`` (sampled from ``motion`` along ``path``) is that motion, with the
+    reported ``cost`` = t_f + eps^2 * E.
+
+    - Accelerations: each sample's qdd against the time derivative of the motion's joint
+      velocity q'(s) sd at that instant, by differences over delta = 1e-6 t_f before and
+      after it (central, or one-sided where the motion's acceleration jumps: the
+      closest of the three counts, so a grid motion's switch between two samples is no
+      error, but a sample with a wrong control law is).
+    - Cost: t_f + eps^2 * the trapezoidal rule of tau^T W tau over the samples (tau: the
+      samples' efforts, inverse dynamics of q, qd, qdd), within COST_TOLERANCE of the
+      reported cost plus three times the rule's own error bound (_trapezoid_error), so
+      that a coarse sample period is not taken for an error. This checks the reported
+      time and energy; a single wrong sample is the acceleration check's to find.
+
+    weights: the energy weights W (n,), default 1. Returns a :class:`SampleCheck`.
+    """
+    t = traj.t
+    n = traj.q.shape[1]
+    w = np.ones(n) if weights is None else np.asarray(weights, float)
+    delta = 1e-6 * max(motion.duration, 1e-6)
+    qd_of = {}
+    for side, sign in (('-', -1.0), ('+', 1.0)):
+        ts = t + sign * delta
+        s, sd, _ = motion.state(np.clip(ts, 0.0, motion.duration))
+        qd_of[side] = path(s, 1) * sd[:, None]
+    left_ok = (t - delta >= 0.0)[:, None]
+    right_ok = (t + delta <= motion.duration)[:, None]
+    cands = [np.where(left_ok, (traj.qd - qd_of['-']) / delta, np.nan),
+             np.where(right_ok, (qd_of['+'] - traj.qd) / delta, np.nan),
+             np.where(left_ok & right_ok, (qd_of['+'] - qd_of['-']) / (2 * delta), np.nan)]
+    dev = np.nanmin(np.stack([np.abs(traj.qdd - c) for c in cands]), axis=0)
+    scale = np.max(np.abs(traj.qdd), axis=0)
+    scale = np.maximum(scale, 1e-6 * max(float(np.max(scale)), 1e-300))
+    rel = dev / scale
+    k, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
+    f = np.sum(w * traj.tau ** 2, axis=1)
+    E = float(np.trapezoid(f, t))
+    J = float(t[-1] + eps2 * E)
+    scale_J = max(abs(cost), 1e-300)
+    quadrature = 3.0 * eps2 * _trapezoid_error(f, t) / scale_J
+    return SampleCheck(cost=J, cost_error=abs(J - cost) / scale_J,
+                       cost_tolerance=COST_TOLERANCE + quadrature,
+                       acceleration_error=float(rel[k, j]), at=(float(t[k]), int(j)))
+
+
+def _trapezoid_error(f, t):
+    """
+    An error bound of the trapezoidal rule of f over t: the differences between the rule
+    on each pair of intervals and on the one interval they make, summed in absolute value
+    (the larger of the two ways of pairing). For a smooth f each difference is three times
+    that pair's error; summing them unsigned covers the jumps and kinks of f (a grid
+    motion's torque jumps at every grid node) whose errors do not cancel.
+    """
+    best = 0.0
+    for start in (0, 1):
+        k = np.arange(start, len(t) - 2, 2)
+        h1, h2 = t[k + 1] - t[k], t[k + 2] - t[k + 1]
+        fine = 0.5 * h1 * (f[k] + f[k + 1]) + 0.5 * h2 * (f[k + 1] + f[k + 2])
+        best = max(best, float(np.sum(np.abs(fine - 0.5 * (h1 + h2) * (f[k] + f[k + 2])))))
+    return best

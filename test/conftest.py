@@ -1,12 +1,18 @@
 """Shared fixtures and independent reference computations for the tests."""
 
-import numpy as np
-import pytest
+import os
 
-from te_planner.direct import solve_direct
-from te_planner.model import RobotModel
-from te_planner.path import JointPath
-from te_planner.path_dynamics import compute_path_dynamics
+# every plan in the tests (in-process, and in the nodes they start) fails loudly, as an
+# internal error, if its published samples fail their check (te_planner.sampling)
+os.environ['TE_PLANNER_STRICT_CHECKS'] = '1'
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from te_planner.direct import solve_direct  # noqa: E402
+from te_planner.model import RobotModel  # noqa: E402
+from te_planner.path import JointPath  # noqa: E402
+from te_planner.path_dynamics import compute_path_dynamics  # noqa: E402
 
 # Paths on the built-in Table 1 arm: a bend, a straight line, an S through five waypoints.
 ARM_PATHS = {

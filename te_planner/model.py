@@ -120,9 +120,10 @@ class RobotModel:
     def __init__(self, pin_model, *, joint_names=None, hold_positions=None, gravity=True,
                  torque_limits=None, velocity_limits=None, tip_frame=None):
         self._model = pin.Model(pin_model)  # a copy: gravity is set per instance
-        self._data = self._model.createData()
         if not gravity:
             self._model.gravity.linear = np.zeros(3)
+        self._data = self._model.createData()
+        self._pool = pin.ModelPool(self._model, 1)    # batched inverse dynamics, one thread
         self.gravity = bool(gravity)
         all_joints = _one_dof_joints(pin_model)
         if not all_joints:
@@ -266,12 +267,34 @@ class RobotModel:
                        self._full(qdd))
         return tau[self._iv].copy()
 
-    def rnea_many(self, Q, QD, QDD):
-        """Inverse dynamics for K states: arrays (K, n) in, (K, n) out."""
-        out = np.empty((len(Q), self.n))
-        for k in range(len(Q)):
-            out[k] = self.rnea(Q[k], QD[k], QDD[k])
+    def configurations(self, Q):
+        """Pinocchio configurations (nq, K), Fortran order, of planned positions Q (K, n)."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, self.n)
+        out = np.asfortranarray(np.repeat(self._q0[:, None], len(Q), axis=1))
+        for i, j in enumerate(self._joints):
+            if j.continuous:
+                out[j.idx_q] = np.cos(Q[:, i])
+                out[j.idx_q + 1] = np.sin(Q[:, i])
+            else:
+                out[j.idx_q] = Q[:, i]
         return out
+
+    def _full_many(self, X):
+        out = np.zeros((self._model.nv, len(X)), order='F')
+        out[self._iv] = np.asarray(X, dtype=float).T
+        return out
+
+    def rnea_many(self, Q, QD, QDD):
+        """
+        Inverse dynamics for K states: arrays (K, n) in, (K, n) out (one batched call into
+        Pinocchio: rneaInParallel on a pool of one model, one thread).
+        """
+        if len(Q) == 0:
+            return np.empty((0, self.n))
+        tau = pin.rneaInParallel(1, self._pool, self.configurations(Q), self._full_many(QD),
+                                 self._full_many(QDD))
+        tau = np.asarray(tau).reshape(self._model.nv, len(Q))   # nv = 1 comes back 1-D
+        return np.ascontiguousarray(tau[self._iv].T)
 
     def mass_matrix(self, q):
         """Joint-space inertia (n, n) [kg m^2] of the planned joints at q."""

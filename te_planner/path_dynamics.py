@@ -20,7 +20,7 @@ costs; their coefficients are plain arrays so compiled code can use them.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.linalg import solve_banded
 
 
 @dataclass
@@ -150,10 +150,14 @@ def compute_path_dynamics(model, path, s_grid, velocity_limits=True):
     """
     s = np.asarray(s_grid, dtype=float)
     q, dq, ddq = path(s), path(s, 1), path(s, 2)
-    zero = np.zeros(model.n)
-    g = np.array([model.rnea(q[k], zero, zero) for k in range(len(s))])
-    m = np.array([model.rnea(q[k], zero, dq[k]) for k in range(len(s))]) - g
-    b = np.array([model.rnea(q[k], dq[k], ddq[k]) for k in range(len(s))]) - g
+    K = len(s)
+    zero = np.zeros_like(q)
+    # one batched inverse-dynamics call for g, m + g and b + g
+    out = model.rnea_many(np.vstack([q, q, q]), np.vstack([zero, zero, dq]),
+                          np.vstack([zero, dq, ddq]))
+    g = out[:K]
+    m = out[K:2 * K] - g
+    b = out[2 * K:] - g
     coef = _segment_splines(s, path.knots, np.hstack([m, b, g, dq, ddq]))
     return PathDynamics(s=s, q=q, dq=dq, ddq=ddq, m=m, b=b, g=g,
                         tau_lo=-model.torque_limits.copy(), tau_hi=model.torque_limits.copy(),
@@ -162,12 +166,65 @@ def compute_path_dynamics(model, path, s_grid, velocity_limits=True):
 
 
 def _segment_splines(s, knots, values):
-    """Coefficients (N, 4, cols), ascending powers, of one cubic spline per knot segment."""
-    coef = np.empty((len(s) - 1, 4, values.shape[1]))
+    """
+    Coefficients (N, 4, cols), ascending powers of (s - s_k), of one not-a-knot cubic spline
+    per knot segment (the derivatives may jump at knots), for every column of values
+    (N+1, cols) at once.
+
+    The slopes of all segments' splines solve one block-tridiagonal system (scipy's
+    not-a-knot rows for each segment, no coupling between segments), so the cost is one
+    banded solve for the whole path whatever its number of waypoints. Every segment needs
+    at least three grid intervals.
+    """
     idx = np.searchsorted(s, knots)
     if not np.allclose(s[idx], knots, rtol=0, atol=1e-12 * max(1.0, knots[-1])):
         raise ValueError('every knot of the path must be a grid point')
-    for k0, k1 in zip(idx[:-1], idx[1:]):
-        spl = CubicSpline(s[k0:k1 + 1], values[k0:k1 + 1], bc_type='not-a-knot')
-        coef[k0:k1] = np.transpose(spl.c[::-1], (1, 0, 2))
+    per = np.diff(idx)
+    if np.any(per < 3):
+        raise ValueError('every waypoint segment needs at least three grid intervals')
+    N = len(s) - 1
+    dx = np.diff(s)
+    slope = np.diff(values, axis=0) / dx[:, None]
+    seg = np.repeat(np.arange(len(per)), per)              # segment of each interval
+    # unknown u: the slope at grid point u - k of segment k (a knot has one per segment)
+    pts = np.concatenate([np.arange(a, b + 1) for a, b in zip(idx[:-1], idx[1:])])
+    U = len(pts)
+    first = np.zeros(U, dtype=bool)
+    first[np.concatenate([[0], np.cumsum(per + 1)[:-1]])] = True
+    last = np.roll(first, -1)
+    inner = ~(first | last)
+    ab = np.zeros((3, U))
+    B = np.empty((U, values.shape[1]))
+    # interior rows: dx[i] d[i-1] + 2 (dx[i-1] + dx[i]) d[i] + dx[i-1] d[i+1]
+    u = np.flatnonzero(inner)
+    i = pts[u]
+    ab[1, u] = 2.0 * (dx[i - 1] + dx[i])
+    ab[0, u + 1] = dx[i - 1]
+    ab[2, u - 1] = dx[i]
+    B[u] = 3.0 * (dx[i][:, None] * slope[i - 1] + dx[i - 1][:, None] * slope[i])
+    # not-a-knot at the segment's start (point i, intervals i and i+1) and end
+    u = np.flatnonzero(first)
+    i = pts[u]
+    d = dx[i] + dx[i + 1]
+    ab[1, u] = dx[i + 1]
+    ab[0, u + 1] = d
+    B[u] = (((dx[i] + 2 * d) * dx[i + 1])[:, None] * slope[i]
+            + (dx[i] ** 2)[:, None] * slope[i + 1]) / d[:, None]
+    u = np.flatnonzero(last)
+    i = pts[u]                                   # intervals i-2 and i-1
+    d = dx[i - 2] + dx[i - 1]
+    ab[1, u] = dx[i - 2]
+    ab[2, u - 1] = d
+    B[u] = ((dx[i - 1] ** 2)[:, None] * slope[i - 2]
+            + ((2 * d + dx[i - 1]) * dx[i - 2])[:, None] * slope[i - 1]) / d[:, None]
+    d_all = solve_banded((1, 1), ab, B, overwrite_ab=True, overwrite_b=True,
+                         check_finite=False)
+    left = np.arange(N) + seg
+    dl, dr = d_all[left], d_all[left + 1]
+    h = dx[:, None]
+    coef = np.empty((N, 4, values.shape[1]))
+    coef[:, 0] = values[:-1]
+    coef[:, 1] = dl
+    coef[:, 2] = (3.0 * slope - 2.0 * dl - dr) / h
+    coef[:, 3] = (dl + dr - 2.0 * slope) / h ** 2
     return coef

@@ -48,16 +48,19 @@ class DirectFailure(RuntimeError):
     """The conic solver did not return an optimal solution."""
 
 
-def solve_direct(pd, eps, deadline=None):
+def solve_direct(pd, eps, deadline=None, nodes=None):
     """
     Time-energy optimal motion on the grid of ``pd`` (eps >= 0; 0 is time-optimal).
 
     deadline: time.monotonic() value by which the solver must stop (its
-    time_limit). Returns a :class:`GridMotion`. Raises DirectFailure if the
-    problem is infeasible, the solver fails or runs out of time.
+    time_limit); nodes: indices of the grid points to use (increasing, first 0 and last
+    the end; default all), e.g. a coarse sub-grid for a seed: its intervals' midpoints
+    still come from pd's splines. Returns a :class:`GridMotion`. Raises DirectFailure if
+    the problem is infeasible, the solver fails or runs out of time.
     """
     eps2 = float(eps) ** 2
-    P, q, A, b, cones, nx = _socp(pd, eps2)
+    nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
+    P, q, A, b, cones, nx = _socp(pd, eps2, nodes)
     errors, solution = [], None
     for options in _CLARABEL_LADDER:
         settings = clarabel.DefaultSettings()
@@ -79,7 +82,7 @@ def solve_direct(pd, eps, deadline=None):
     if solution is None:
         raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
     x = np.concatenate([[0.0], np.maximum(np.asarray(solution.x[:nx]), 0.0), [0.0]])
-    motion = GridMotion(pd.s, x)
+    motion = GridMotion(pd.s[nodes], x)
     motion.solver_status = _ACCEPTED[status]
     return motion
 
@@ -112,12 +115,13 @@ class _Rows:
                                  shape=(self.n, nz)).tocsr()
 
 
-def _socp(pd, eps2):
+def _socp(pd, eps2, nodes):
     """
     The second-order cone program in Clarabel's form: minimise q.z subject to
-    A z + s = b, s in the cones. z = (x_1..x_N-1, c_1..c_N-1, v, w[, e]).
+    A z + s = b, s in the cones. z = (x_1..x_N-1, c_1..c_N-1, v, w[, e]), on the grid
+    points pd.s[nodes].
     """
-    s = pd.s
+    s = pd.s[nodes]
     N = len(s) - 1
     h = np.diff(s)
     n = pd.n
@@ -144,8 +148,8 @@ def _socp(pd, eps2):
     # velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
     # exceed it); only bounds that can bind: far above the torque-limited speed they
     # would only add large numbers to the problem
-    x_vel = pd.x_max_velocity()[1:-1]
-    x_torque = pd.max_velocity_curve(velocity_limits=False)[1:-1] ** 2
+    x_vel = pd.x_max_velocity()[nodes][1:-1]
+    x_torque = pd.max_velocity_curve(velocity_limits=False)[nodes][1:-1] ** 2
     binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque))
     if binding.size:  # rows scaled to O(1)
         lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)
@@ -153,7 +157,8 @@ def _socp(pd, eps2):
     for j in range(n):
         sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
         for node, at_left in ((k, True), (k + 1, False)):
-            m, bb, g = sc * pd.m[node, j], sc * pd.b[node, j], sc * pd.g[node, j]
+            m, bb, g = (sc * pd.m[nodes[node], j], sc * pd.b[nodes[node], j],
+                        sc * pd.g[nodes[node], j])
             # tau = m (x_k+1 - x_k) / (2 h) + b x_node + g
             cl = -m / (2 * h) + (bb if at_left else 0.0)
             cr = m / (2 * h) + (0.0 if at_left else bb)

@@ -62,6 +62,36 @@ class PathDynamics:
     def length(self):
         return float(self.s[-1])
 
+    def reversed(self):
+        """
+        The path dynamics of the same path run backwards, sigma = L - s: m -> -m, q' -> -q'
+        (b, g and q'' unchanged), the splines re-expanded about the reversed intervals.
+
+        A motion from rest to rest along the reversed path is the original motion played
+        backwards, with the same torques, so the reversed problem has the same optimum
+        (torque limits must be symmetric, tau_lo = -tau_hi); its costates are (lam1, -lam2)
+        and its control -u at the same point of the path.
+        """
+        if not np.array_equal(self.tau_lo, -self.tau_hi):
+            raise ValueError('the reversed path dynamics need symmetric torque limits')
+        L = self.length
+        c = self.coef[::-1]
+        h = np.diff(self.s)[::-1][:, None]
+        coef = np.stack([c[:, 0] + h * (c[:, 1] + h * (c[:, 2] + h * c[:, 3])),
+                         -(c[:, 1] + 2.0 * c[:, 2] * h + 3.0 * c[:, 3] * h ** 2),
+                         c[:, 2] + 3.0 * c[:, 3] * h,
+                         -c[:, 3]], axis=1)
+        n = self.n
+        sign = np.ones(5 * n)
+        sign[:n] = -1.0
+        sign[3 * n:4 * n] = -1.0
+        s = L - self.s[::-1]
+        s[0], s[-1] = 0.0, L
+        return PathDynamics(s=s, q=self.q[::-1].copy(), dq=-self.dq[::-1], ddq=self.ddq[::-1].copy(),
+                            m=-self.m[::-1], b=self.b[::-1].copy(), g=self.g[::-1].copy(),
+                            tau_lo=self.tau_lo, tau_hi=self.tau_hi, v_max=self.v_max,
+                            coef=coef * sign, breaks=L - self.breaks[::-1])
+
     def interval(self, s):
         """Index k of the grid interval [s_k, s_k+1] holding each s."""
         return np.clip(np.searchsorted(self.s, s, side='right') - 1, 0, len(self.s) - 2)

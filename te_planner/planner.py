@@ -28,8 +28,7 @@ from .direct import DirectFailure, solve_direct
 from .model import ModelError
 from .path import JointPath
 from .path_dynamics import compute_path_dynamics
-from .pmp import (SEED_GRID_POINTS, PlanningTimeout, PmpFailure, seed_arcs, solve_pmp,
-                  solve_pmp_arcs, solve_pmp_velocity)
+from . import pmp
 from .sampling import check_samples, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
@@ -270,72 +269,32 @@ class Planner:
     # ---------------------------------------------------------------- methods
     def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):
         """
-        Shooting, with velocity boundary arcs where the optimum rides a velocity limit;
-        direct when shooting fails.
+        The PMP ladder (te_planner.pmp.ladder: single shooting, multiple shooting from a
+        coarse direct seed with its velocity arcs, velocity arcs phase by phase,
+        continuation); direct when every rung fails.
 
         The TOPP-RA profile is pointwise the fastest feasible one, so if it stays below
-        every velocity limit, so does the optimum. If it reaches one, a coarse direct
-        solution is computed first, and where that rides a limit the motion is found by
-        multiple shooting with those boundary arcs (if that fails: phase by phase,
-        solve_pmp_velocity). Otherwise solve_pmp: single shooting, multiple shooting
-        (first, if the seed was computed), continuation; if its motion breaks a velocity
-        limit after all, it is redone phase by phase.
+        every velocity limit, so does the optimum, and the rungs that cannot ride a
+        velocity limit are tried first.
         """
-        cache = {}
-
-        def seed(n=SEED_GRID_POINTS):  # a coarse direct solution seeds multiple shooting
-            if n not in cache:
-                coarse = compute_path_dynamics(model, path, path.grid(n))
-                cache[n] = solve_direct(coarse, eps, deadline)
-            return cache[n]
-
-        kw = dict(n_steps=settings.pmp_steps, deadline=deadline, tol=settings.tolerance)
+        problem = pmp.Problem(pd, eps ** 2, topp.duration,
+                              velocity_limited=bool(pmp.seed_arcs(pd, topp)),
+                              n_steps=settings.pmp_steps, deadline=deadline,
+                              tol=settings.tolerance)
         try:
-            sol, over = None, None
-            arcs = seed_arcs(pd, seed()) if seed_arcs(pd, topp) else []
-            if arcs:
-                names = ', '.join(sorted({model.joint_names[j] for _, _, j in arcs}))
-                notes.append(f'velocity limits active ({len(arcs)} arc(s), joints {names}): '
-                             'multiple shooting with velocity boundary arcs')
-                try:
-                    sol = solve_pmp_arcs(pd, eps, seed, **kw)
-                    if self._velocity_excess(model, path, pd, sol, settings) is not None:
-                        raise PmpFailure("its motion breaks a velocity limit outside the seed's "
-                                         'arcs')
-                except PmpFailure as exc:
-                    notes.append(f'multiple shooting with velocity arcs failed ({exc})')
-                    sol, over = None, arcs[0][0]
-            else:   # with the seed at hand, multiple shooting first
-                sol = solve_pmp(pd, eps, topp.duration, seed=seed, multiple_first=bool(cache),
-                                **kw)
-                over = self._velocity_excess(model, path, pd, sol, settings)
-            if over is not None:
-                notes.append(f'velocity limit active from s = {over:.3f}: shooting with '
-                             'velocity boundary arcs phase by phase')
-                sol = solve_pmp_velocity(pd, eps, topp.duration, **kw)
-                if self._velocity_excess(model, path, pd, sol, settings) is not None:
-                    raise PmpFailure('the velocity-arc motion still breaks a velocity limit')
-        except PlanningTimeout:
+            sol = pmp.solve(problem)
+        except pmp.PlanningTimeout:
             raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
                                 'before the PMP shooting converged') from None
-        except (PmpFailure, DirectFailure) as exc:
+        except pmp.PmpFailure as exc:
             notes.append(f'pmp failed ({exc}); answered by direct')
             return self._direct(pd, eps, diag, deadline, settings), 'direct'
-        diag.update(shooting=sol.method,
-                    shooting_residual=max(sol.residual_s / pd.length, sol.residual_sd),
+        if sol.failed:
+            notes.append('before it: ' + '; '.join(sol.failed))
+        diag.update(shooting=sol.method, shooting_residual=sol.residual,
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)
         return sol.motion, 'pmp'
-
-    @staticmethod
-    def _velocity_excess(model, path, pd, sol, settings):
-        """s where the shot's motion first breaks a velocity limit (exact tangent), or None."""
-        if pd.v_max is None:
-            return None
-        s, sd = sol.motion.y[:, 0], sol.motion.y[:, 1]
-        ratio = np.max(np.abs(path(s, 1)) * sd[:, None] / model.velocity_limits, axis=1)
-        over = ratio > 1 + settings.tolerance
-        return float(s[np.argmax(over)]) if over.any() else None
 
     @staticmethod
     def _direct(pd, eps, diag, deadline, settings):

@@ -6,10 +6,11 @@ A *motion* is s(t) on [0, t_f] from rest to rest. Two kinds:
 - :class:`GridMotion`: sd^2 given on the s grid with constant sdd on each
   interval (TOPP-RA and the direct method). Time is exact for that profile:
   dt_k = 2 h_k / (sd_k + sd_k+1).
-- :class:`ShotMotion`: the nodes of the PMP integration (t, s, sd, lam1, lam2,
-  E and their time derivatives). A state between nodes is integrated from the
-  node before it with that node's control law (interior, torque bound,
-  velocity boundary), so sdd is the PMP control of the arc the motion is on.
+- :class:`te_planner.pmp.ShotMotion`: the nodes of the PMP integration (t, s,
+  sd, lam1, lam2, E and their time derivatives). A state between nodes is
+  integrated from the node before it with that node's control law (interior,
+  torque bound, velocity boundary), so sdd is the PMP control of the arc the
+  motion is on.
 
 :func:`sample_trajectory` turns a motion into joint positions, velocities,
 accelerations and efforts, the efforts from inverse dynamics of the model at
@@ -19,8 +20,6 @@ each sample (not from the path-dynamics splines).
 from dataclasses import dataclass
 
 import numpy as np
-
-from . import pmp_kernel
 
 # Gauss-Legendre nodes and weights on [0, 1] for the energy quadrature
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
@@ -68,53 +67,6 @@ class GridMotion:
         tau = m * sdd[:, None] + b * (sd ** 2)[:, None] + g
         e = np.sum(tau ** 2, axis=1).reshape(tq.shape)
         return float(np.sum(self.dt[:, None] * _GL_W[None, :] * e))
-
-
-@dataclass
-class ShotMotion:
-    """
-    Nodes of a PMP shot.
-
-    t: (K,) times [s]; y: (K, 5) states (s, sd, lam1, lam2, E); dy: (K, 5) their
-    time derivatives; u, arc, H: (K,). pd and eps2 are the path dynamics and eps^2
-    the shot used (for the control law between nodes).
-    """
-
-    t: np.ndarray
-    y: np.ndarray
-    dy: np.ndarray
-    u: np.ndarray
-    arc: np.ndarray
-    H: np.ndarray
-    pd: object
-    eps2: float
-    bjoint: np.ndarray = None    # (K,) velocity boundary joint ridden at each node, -1: none
-
-    @property
-    def duration(self):
-        return float(self.t[-1])
-
-    def state(self, t):
-        """
-        (s, sd, sdd) at times t (K,), each integrated from the node before it with the
-        control law of that node's arc (pmp_kernel.dense): the motion itself, not an
-        interpolation of it, so every sample has the control of the arc it is on.
-        """
-        t = np.asarray(t, dtype=float)
-        order = np.argsort(t, kind='stable')
-        s, sd, u = np.empty(len(t)), np.empty(len(t)), np.empty(len(t))
-        pd = self.pd
-        bj = np.full(len(self.t), -1, dtype=np.int64) if self.bjoint is None else \
-            self.bjoint.astype(np.int64)
-        pmp_kernel.dense(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), self.eps2,
-                         self.t, self.y, bj, np.clip(t[order], 0.0, self.duration), s, sd, u)
-        out = [np.empty(len(t)) for _ in range(3)]
-        for o, v in zip(out, (s, sd, u)):
-            o[order] = v
-        return tuple(out)
-
-    def energy(self, pd=None):
-        return float(self.y[-1, 4])
 
 
 @dataclass

@@ -16,7 +16,8 @@ from te_planner.direct import solve_direct
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
-from te_planner.pmp import solve_pmp
+from te_planner import pmp
+from te_planner.pmp import multiple, single
 
 from conftest import ARM_PATHS, direct_converged, one_joint_model, one_joint_optimum
 
@@ -30,7 +31,7 @@ def test_one_joint_closed_form(inertia, eps2):
     path = JointPath([[0.0], [1.0]])
     pd = compute_path_dynamics(model, path, path.grid(200))
     t_ref, J_ref = one_joint_optimum(inertia, eps2)
-    sol = solve_pmp(pd, eps2 ** 0.5, t_ref=0.5)
+    sol = pmp.solve(pmp.Problem(pd, eps2, t_ref=0.5))
     J = sol.duration + eps2 * sol.energy
     assert abs(J / J_ref - 1) < 1e-6
     assert abs(sol.duration / t_ref - 1) < 1e-6
@@ -133,16 +134,15 @@ def test_motion_time_decreases_to_toppra(planner, arm, name):
 
 @pytest.mark.parametrize('eps2', [0.1, 1e-3, 1e-4])
 def test_multiple_shooting_and_continuation_agree_with_single_shooting(arm, eps2):
-    """The three shooting strategies of solve_pmp reach the same optimum."""
-    from te_planner import pmp
+    """The shooting strategies of the ladder reach the same optimum."""
     path = JointPath(ARM_PATHS['s_curve'])
     pd = compute_path_dynamics(arm, path, path.grid(1000))
     t_ref = solve_time_optimal(path, pd).duration
-    single = pmp._shoot_eps(pd, eps2, None, max(t_ref, pmp._free_time_guess(pd, eps2)), 2000,
-                            None, 1e-6)
-    seed = solve_direct(compute_path_dynamics(arm, path, path.grid(150)), eps2 ** 0.5)
-    multi = pmp._multiple_shooting(pd, eps2, seed, 16, 2000, None, 1e-6)
-    cont = pmp._continuation(pd, eps2, t_ref, 2000, None, 1e-6, 0.2)
-    J = [s.duration + eps2 * s.energy for s in (single, multi, cont)]
+    problem = pmp.Problem(pd, eps2, t_ref)
+    one = single.shoot(pd, eps2, problem.t_guess, 2000, None, 1e-6)
+    guess, arcs = problem.seed()
+    multi = multiple.solve(pd, eps2, guess, arcs, n_seg=16)
+    cont = single.continuation(pd, eps2, t_ref, 2000, None, 1e-6)
+    J = [s.duration + eps2 * s.energy for s in (one, multi, cont)]
     assert abs(J[1] / J[0] - 1) < 1e-7 and abs(J[2] / J[0] - 1) < 1e-7, J
     assert len(cont.continuation) >= 2 and multi.max_abs_H < 1e-4

@@ -6,13 +6,12 @@ velocity limits and infeasible problems.
 import numpy as np
 import pytest
 
-from te_planner import pmp_kernel
 from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner
-from te_planner.pmp import solve_pmp_velocity
+from te_planner.pmp import kernel as pmp_kernel, phases
 
 from conftest import ARM_PATHS, direct_converged
 
@@ -134,8 +133,8 @@ def test_active_velocity_limit_against_direct(arm, name, eps2):
     # here
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
     assert abs(r.cost / costs[-1] - 1) < 1e-4
-    phases = solve_pmp_velocity(r.path_dynamics, eps2 ** 0.5, r.time_optimal_time)
-    assert abs((phases.duration + eps2 * phases.energy) / r.cost - 1) < 1e-6
+    by_phase = phases.solve(r.path_dynamics, eps2, r.time_optimal_time)
+    assert abs((by_phase.duration + eps2 * by_phase.energy) / r.cost - 1) < 1e-6
     # without the limit the optimum is faster
     assert Planner(arm).plan(['joint1', 'joint2'], w, eps2 ** 0.5, 'pmp').motion_time < \
         r.motion_time

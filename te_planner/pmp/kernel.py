@@ -20,15 +20,16 @@ of :class:`te_planner.path_dynamics.PathDynamics` (coef (N, 4, 5n): m, b, g, and
 dq = q'(s), ddq = q''(s) for the velocity limits).
 
 Velocity limits |dq_i| sd <= v_i (a first-order state constraint) enter through
-vst = [v_1..v_n, b, mode]: with mode 1 a shot stops with VEL_CROSSED when it
+vst = [v_1..v_n, b, mode]: with mode DETECT a shot stops with VEL_CROSSED when it
 crosses a limit; with b >= 0 the shot starts on joint b's boundary sd = V_b(s) =
 v_b / |dq_b(s)| and rides it (u = dV_b/ds sd, with the same costate terms as a
-torque bound) until the interior control drops below the boundary one.
-:mod:`te_planner.pmp` strings such arcs together (tangential entries, a costate
+torque bound) until the interior control drops below the boundary one (with mode
+FORCE: to its end).
+te_planner.pmp strings such arcs together (tangential entries, a costate
 jump at each entry).
 
-Everything here is called from :mod:`te_planner.pmp`; nothing here allocates
-per step.
+Everything here is called from the other modules of te_planner.pmp; nothing here
+allocates per step.
 """
 
 import numpy as np
@@ -41,8 +42,20 @@ LOWER = -1
 INADMISSIBLE = 9
 
 NSUB = 32          # sub-steps of a step in which the control law switches
+STEP_TOL = 1e-7    # local error indicator bound of a step (relative), see shoot
 
 VELOCITY = 2       # arc code: on a velocity boundary
+
+# vst[n + 1], the mode of a shot, a sum of flags: DETECT stops it where it crosses a
+# velocity limit (VEL_CROSSED); FORCE keeps it on the boundary it starts on (vst[n])
+# whatever the interior control, while the torque limits allow (multiple shooting sets the
+# exit); SOFT, for the iterates of multiple shooting, goes on where the state is not
+# admissible (above the maximum velocity curve, u the middle of the empty bounds, or on a
+# forced boundary beyond a torque limit) instead of stopping, so that every segment has
+# an end (a converged solution is checked without it)
+DETECT = 1
+FORCE = 2
+SOFT = 4
 
 # shot status codes
 STOPPED = 0        # sd came back to 0 at s_end <= s_f
@@ -157,7 +170,8 @@ def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, de
         # riding joint bj's velocity boundary: u = dV/ds sd, while the interior
         # control would go faster (its multiplier -(dL/du + lam2) >= 0)
         ub = _boundary_slope(vst[bj], val[3 * n + bj], val[4 * n + bj]) * sd
-        if u_int >= ub and lo <= ub <= hi:
+        mode = int(vst[n + 1])
+        if (u_int >= ub or mode & FORCE) and ((lo <= ub <= hi) or mode & FORCE and mode & SOFT):
             for i in range(n):
                 tau[i] = val[i] * ub + val[n + i] * x + val[2 * n + i]
             return ub, VELOCITY, n + bj, k
@@ -267,8 +281,9 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
     C0 in s (the waypoints); a step that would cross one is cut there, so RK4
     keeps its order.
 
-    Stops when sd returns to 0, when s reaches s_f, when the state leaves the
-    admissible region, or after max_steps steps of dt. With record, fills the
+    Steps are dt, or shorter where the local error indicator asks (STEP_TOL). Stops
+    when sd returns to 0, when s reaches s_f, when the state leaves the admissible
+    region, or after max_steps steps. With record, fills the
     rec_* arrays (length >= max_steps + 2) at every node, the end point last.
 
     Returns (status, n_nodes, t_end, s_end, sd_end, u_end, E, max|H|, lam1_end,
@@ -277,7 +292,9 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
     tlo, thi = tau_lo, tau_hi  # short names for the many calls below
     n = tau_lo.shape[0]
     vst = vst.copy()          # the boundary joint is cleared when the shot leaves it
-    detect = vst[n + 1] > 0.0
+    mode = int(vst[n + 1])
+    detect = (mode & DETECT) != 0
+    soft = (mode & SOFT) != 0
     val = np.empty(5 * n)
     der = np.empty(5 * n)
     tau = np.empty(n)
@@ -304,21 +321,47 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
     if record:
         _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
     nodes += 1
-    if (sd0 <= 0.0 and u <= 0.0) or arc == INADMISSIBLE:
+    if (sd0 <= 0.0 and u <= 0.0) or (arc == INADMISSIBLE and not soft):
         return BAD_START, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
     n_breaks = breaks.shape[0]
     nb = np.searchsorted(breaks, s0, side='right')
     break_idx = np.searchsorted(grid, breaks)
+    # step size control: hs <= dt, cut where the local error indicator of the step, the
+    # difference between RK4's last stage and the derivative at the step's end (h / 6 |k4 -
+    # f(y_n+1)|, third order in h: it overestimates RK4's own error), exceeds STEP_TOL of the
+    # state; where the costate dynamics are fast (low inertia along the path) a fixed step
+    # would not resolve them
+    hs = dt
+    hmin = dt / 4096.0
+    k5 = np.empty(5)
+    atol = np.empty(4)
+    atol[0] = 1e-9 * max(abs(s_f), 1e-300)
+    atol[1] = atol[0] / dt
+    atol[2] = 1e-9 * (abs(lam1_0) + abs(lam2_0) / dt) + 1e-300
+    atol[3] = 1e-9 * (abs(lam2_0) + abs(lam1_0) * dt) + 1e-300
     for step in range(max_steps):
-        kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, dt, kk, KMAX, val, der, tau,
-                  k1, k2, k3, k4, tmp, yn)
+        err = 0.0
+        while True:
+            kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, hs, kk, KMAX, val, der, tau,
+                      k1, k2, k3, k4, tmp, yn)
+            if hs <= hmin or not (yn[1] > 0.0 and yn[0] < s_f):
+                break
+            _, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der, tau,
+                                 k5)
+            err = 0.0
+            for i in range(4):
+                err = max(err, abs(hs / 6.0 * (k4[i] - k5[i])) / (abs(y[i]) + abs(yn[i])
+                                                                   + atol[i]))
+            if not err > STEP_TOL:
+                break
+            hs = max(hmin, hs * max(0.2, 0.9 * (STEP_TOL / err) ** (1.0 / 3.0)))
         status = -1
-        h = dt
+        h = hs
         if nb < n_breaks and yn[0] > breaks[nb] and yn[1] > 0.0 and yn[0] < s_f:
             # cut the step at the waypoint: Newton on the sub-step length
             target = breaks[nb]
             kb = break_idx[nb] - 1  # the interval that ends on the waypoint
-            h = dt * (target - y[0]) / max(yn[0] - y[0], 1e-300)
+            h = hs * (target - y[0]) / max(yn[0] - y[0], 1e-300)
             for _ in range(8):
                 kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, kb, val, der, tau,
                           k1, k2, k3, k4, tmp, yn)
@@ -326,12 +369,12 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                     break
                 dh = (target - yn[0]) / yn[1]
                 h += dh
-                if abs(dh) <= 1e-15 * dt:
+                if abs(dh) <= 1e-15 * hs:
                     break
             nb += 1
             if yn[1] <= 0.0:  # stopped before the waypoint: redo the full step below
-                h = dt
-                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, dt, kk, KMAX, val, der, tau,
+                h = hs
+                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, hs, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, yn)
                 nb -= 1
         elif yn[1] > 0.0 and yn[0] < s_f:
@@ -341,19 +384,19 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             _, arc_n, _, kk, j_n = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der,
                                        tau, k2)
             if arc_n != arc or j_n != jj:
-                hs = dt / NSUB
+                hsub = hs / NSUB
                 for i in range(5):
                     ys[i] = y[i]
                 for _ in range(NSUB):
                     _, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, ys, kk, KMAX, val,
                                          der, tau, sk1)
-                    kk = _rk4(grid, coef, tlo, thi, vst, eps2, ys, hs, kk, KMAX, val, der, tau,
-                              sk1, k2, k3, k4, tmp, yn)
+                    kk = _rk4(grid, coef, tlo, thi, vst, eps2, ys, hsub, kk, KMAX, val, der,
+                              tau, sk1, k2, k3, k4, tmp, yn)
                     for i in range(5):
                         ys[i] = yn[i]
         if yn[1] <= 0.0 and yn[0] <= s_f:
             # sd crosses zero inside the step: Newton on the sub-step length
-            h = dt * y[1] / max(y[1] - yn[1], 1e-300)
+            h = hs * y[1] / max(y[1] - yn[1], 1e-300)
             for _ in range(8):
                 kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, ye)
@@ -363,12 +406,12 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                     break
                 dh = -ye[1] / uu
                 h += dh
-                if abs(dh) <= 1e-15 * dt:
+                if abs(dh) <= 1e-15 * hs:
                     break
             status = STOPPED
         elif yn[0] >= s_f:
             # s crosses s_f inside the step
-            h = dt * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
+            h = hs * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
             for _ in range(8):
                 kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
                           k1, k2, k3, k4, tmp, ye)
@@ -376,7 +419,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                     break
                 dh = (s_f - ye[0]) / ye[1]
                 h += dh
-                if abs(dh) <= 1e-15 * dt:
+                if abs(dh) <= 1e-15 * hs:
                     break
             status = PASSED_END
         if status >= 0:
@@ -407,6 +450,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
         t += h
         for i in range(5):
             y[i] = yn[i]
+        hs = min(dt, hs * min(2.0, 0.9 * (STEP_TOL / max(err, 1e-300)) ** (1.0 / 3.0)))
         u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der, tau, k1)
         if record:
             _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
@@ -417,7 +461,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                                     der, tau, k1)
         if detect and vst[n] < 0 and velocity_margin(grid, coef, vst, y[0], y[1], kk) > 0.0:
             return VEL_CROSSED, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
-        if arc == INADMISSIBLE:
+        if arc == INADMISSIBLE and not soft:
             return ABOVE_MVC, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
         hmax = max(hmax, abs(H))
     return OUT_OF_STEPS, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
@@ -524,3 +568,88 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
         s_out[i] = y[0]
         sd_out[i] = max(y[1], 0.0)
         u_out[i] = u
+
+
+# segment kinds of multiple shooting (see segments)
+SEG_REST = 0       # from rest at s = 0, lam1 given, lam2 from H = 0 (given)
+SEG_FIXED = 1      # from (s0, sd = a)
+SEG_ENTRY = 2      # from joint j's velocity boundary at s0 = a (sd = V_j), riding it
+SEG_BOUNDARY = 3   # from joint j's velocity boundary at a fixed s0, riding it
+SEG_EXIT = 4       # from joint j's velocity boundary at s0 = a, leaving it (interior law)
+
+
+@njit(cache=True)
+def start_lam1(grid, coef, tau_lo, tau_hi, vst, eps2, s0, sd0, lam2, joint):
+    """
+    lam1 at (s0, sd0 > 0) with lam2 from H = 0, with the control the law gives there
+    (riding joint's velocity boundary if joint >= 0, as vst's mode says).
+    """
+    n = tau_lo.shape[0]
+    v = vst.copy()
+    v[n] = float(joint)
+    val = np.empty(5 * n)
+    der = np.empty(5 * n)
+    tau = np.empty(n)
+    k = locate(grid, s0, 0, grid.shape[0] - 2)
+    u, _, _, _ = control(grid, coef, tau_lo, tau_hi, v, eps2, s0, sd0, lam2, k,
+                         grid.shape[0] - 2, val, der, tau)
+    tt = 0.0
+    for i in range(n):
+        tt += tau[i] * tau[i]
+    return -(1.0 + eps2 * tt + lam2 * u) / sd0
+
+
+@njit(cache=True)
+def segment_start(grid, coef, tau_lo, tau_hi, vst, eps2, kind, joint, s0, a, lam2, lam1, soft):
+    """
+    The start of a multiple-shooting segment (kind SEG_*): its vst (boundary joint and
+    mode: FORCE on a ridden boundary, SOFT if soft) and (s, sd, lam1, lam2), lam1 from
+    H = 0 except at rest.
+    """
+    n = tau_lo.shape[0]
+    v = vst.copy()
+    riding = kind == SEG_ENTRY or kind == SEG_BOUNDARY
+    v[n] = float(joint) if riding else -1.0
+    v[n + 1] = (FORCE if riding else 0) + (SOFT if soft else 0)
+    if kind == SEG_REST:
+        return v, 0.0, 0.0, lam1, lam2
+    ss = a if kind == SEG_ENTRY or kind == SEG_EXIT else s0
+    if kind == SEG_FIXED:
+        sd = a
+    else:
+        sd, _ = boundary(grid, coef, vst, joint, ss)
+    l1 = start_lam1(grid, coef, tau_lo, tau_hi, v, eps2, ss, sd, lam2, joint if riding else -1)
+    return v, ss, sd, l1, lam2
+
+
+@njit(cache=True)
+def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps2, kind,
+             backward, joint, s0, a, lam2, lam1, target, dt, max_steps, soft, out):
+    """
+    Multiple-shooting segments in one call: segment i starts as kind[i] says (SEG_*, with
+    costate lam2[i], and lam1 from H = 0 except from rest, where it is lam1[i]; on the
+    reversed path where backward[i]) and runs to target[i] (on the reversed path: its own
+    s), in mode SOFT if soft. out[i] = (status, s_end, sd_end, u_end, lam1_end, lam2_end):
+    the kernel's end state, u and lam2 in the forward path's convention for backward
+    segments.
+    """
+    dummy_t = np.empty(1)
+    dummy_y = np.empty((1, 5))
+    dummy_i = np.empty(1, dtype=np.int64)
+    for i in range(kind.shape[0]):
+        if backward[i]:
+            g, c, br = rgrid, rcoef, rbreaks
+        else:
+            g, c, br = grid, coef, breaks
+        v, ss, sd, l1, l2 = segment_start(g, c, tau_lo, tau_hi, vst, eps2, kind[i], joint[i],
+                                          s0[i], a[i], lam2[i], lam1[i], soft)
+        res = shoot(g, c, tau_lo, tau_hi, v, eps2, target[i], br, ss, sd, l1, l2, dt,
+                    max_steps, False, dummy_t, dummy_y, dummy_y, dummy_t, dummy_i, dummy_t)
+        status, _, _, s_end, sd_end, u_end, _, _, l1e, l2e = res
+        sign = -1.0 if backward[i] else 1.0
+        out[i, 0] = status
+        out[i, 1] = s_end
+        out[i, 2] = sd_end
+        out[i, 3] = sign * u_end
+        out[i, 4] = l1e
+        out[i, 5] = sign * l2e

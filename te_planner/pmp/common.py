@@ -1,0 +1,315 @@
+"""
+What every shooting strategy shares: the solution and failure types, the motion of a
+converged shot, one compiled shot, the costate at rest and the checks of an answer.
+
+Symbols: s [path units], sd = ds/dt, u = sdd; lam1, lam2 the costates of s and sd;
+H = 1 + eps^2 |tau|^2 + lam1 sd + lam2 u (+ bound terms), zero along the optimum.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernel as K
+
+ARC_NAMES = {K.INTERIOR: 'interior', K.UPPER: 'upper', K.LOWER: 'lower',
+             K.VELOCITY: 'velocity'}
+
+
+class PmpFailure(RuntimeError):
+    """Shooting did not produce a trajectory that meets the optimality conditions."""
+
+
+class PlanningTimeout(RuntimeError):
+    """The time budget ran out."""
+
+
+@dataclass
+class ShotMotion:
+    """
+    Nodes of a PMP shot.
+
+    t: (K,) times [s]; y: (K, 5) states (s, sd, lam1, lam2, E); dy: (K, 5) their
+    time derivatives; u, arc, H: (K,). pd and eps2 are the path dynamics and eps^2
+    the shot used (for the control law between nodes); bjoint: (K,) the velocity
+    boundary joint ridden at each node (-1: none), or None.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    dy: np.ndarray
+    u: np.ndarray
+    arc: np.ndarray
+    H: np.ndarray
+    pd: object
+    eps2: float
+    bjoint: np.ndarray = None
+
+    @property
+    def duration(self):
+        return float(self.t[-1])
+
+    def state(self, t):
+        """
+        (s, sd, sdd) at times t (K,), each integrated from the node before it with the
+        control law of that node's arc (kernel.dense): the motion itself, not an
+        interpolation of it, so every sample has the control of the arc it is on.
+        """
+        t = np.asarray(t, dtype=float)
+        order = np.argsort(t, kind='stable')
+        s, sd, u = np.empty(len(t)), np.empty(len(t)), np.empty(len(t))
+        pd = self.pd
+        bj = np.full(len(self.t), -1, dtype=np.int64) if self.bjoint is None else \
+            self.bjoint.astype(np.int64)
+        K.dense(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), self.eps2,
+                self.t, self.y, bj, np.clip(t[order], 0.0, self.duration), s, sd, u)
+        out = [np.empty(len(t)) for _ in range(3)]
+        for o, v in zip(out, (s, sd, u)):
+            o[order] = v
+        return tuple(out)
+
+    def energy(self, pd=None):
+        return float(self.y[-1, 4])
+
+
+@dataclass
+class PmpSolution:
+    """A converged shot: the motion, lam1(0), lam2(0) and diagnostics."""
+
+    motion: ShotMotion
+    lam1: float
+    lam2: float
+    residual: float        # end (or junction) residual, relative
+    max_abs_H: float
+    shots: int
+    continuation: list = field(default_factory=list)
+    method: str = 'single shooting'
+    failed: list = field(default_factory=list)     # reasons of the rungs tried before
+
+    @property
+    def duration(self):
+        return self.motion.duration
+
+    @property
+    def energy(self):
+        return self.motion.energy()
+
+    def arcs(self):
+        """
+        [(name, s_start, s_end, joint)] of the interior, torque-bound and velocity-boundary
+        arcs along the solution; joint: the index of the joint whose velocity limit a
+        velocity arc rides (-1 for the others).
+        """
+        arc = self.motion.arc
+        bj = self.motion.bjoint if self.motion.bjoint is not None else np.full(len(arc), -1)
+        s = self.motion.y[:, 0]
+        out = []
+        start = 0
+        for i in range(1, len(arc) + 1):
+            if i == len(arc) or arc[i] != arc[start] or bj[i] != bj[start]:
+                out.append((ARC_NAMES.get(int(arc[start]), 'inadmissible'), float(s[start]),
+                            float(s[min(i, len(arc) - 1)]), int(bj[start])))
+                start = i
+        return out
+
+
+def initial_costate(pd, eps2):
+    """
+    lam2(0) from H = 0 at rest, and the control u(0) it gives.
+
+    Interior start: u0 = sqrt((1 + eps2 g.g) / (eps2 m.m)); if that violates the
+    upper bound, the start is on the bound and H = 0 gives lam2(0).
+    """
+    m0, g0 = pd.m[0], pd.g[0]
+    mm, gg, mg = m0 @ m0, g0 @ g0, m0 @ g0
+    u0 = np.sqrt((1.0 + eps2 * gg) / (eps2 * mm))
+    lo, hi = pd.u_bounds(m0[None, :], pd.b[:1], g0[None, :], np.zeros(1))
+    lo, hi = float(lo[0]), float(hi[0])
+    if u0 <= hi:
+        lam2 = -2.0 * eps2 * (u0 * mm + mg)
+    else:
+        u0 = hi
+        tau0 = m0 * u0 + g0
+        lam2 = -(1.0 + eps2 * tau0 @ tau0) / u0
+    return lam2, u0, (lo, hi)
+
+
+_NO_RECORD = (np.empty(1), np.empty((1, 5)), np.empty((1, 5)), np.empty(1),
+              np.empty(1, dtype=np.int64), np.empty(1))
+
+
+def integrate(pd, eps2, s_target, start, dt, max_steps, deadline, record, vst=None):
+    """
+    One compiled shot from start = (s, sd, lam1, lam2) towards s_target.
+
+    Returns the kernel's result tuple and, with record, the node arrays (t, y, dy, u,
+    arc, H) sized for max_steps. Raises PlanningTimeout past the deadline.
+    """
+    if deadline is not None and time.monotonic() > deadline:
+        raise PlanningTimeout('planning_timeout reached during PMP shooting')
+    if record:
+        size = max_steps + 2
+        rec = (np.empty(size), np.empty((size, 5)), np.empty((size, 5)), np.empty(size),
+               np.empty(size, dtype=np.int64), np.empty(size))
+    else:
+        rec = _NO_RECORD
+    if vst is None:
+        vst = pd.velocity_state()
+    out = K.shoot(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, vst, eps2, s_target, pd.breaks, *start,
+                  dt, max_steps, record, *rec)
+    return out, rec
+
+
+def recorded(out, rec):
+    """The node arrays (t, y, dy, u, arc, H) a recorded shot filled."""
+    return tuple(r[:out[1]].copy() for r in rec)
+
+
+def end_residual(s_end, sd_end, t_end, s_f):
+    """How far a shot ends from rest at s_f: distance and speed x time, relative to s_f."""
+    return max(abs(s_end - s_f) / s_f, sd_end * t_end / s_f)
+
+
+def end_miss(out, s_f, what):
+    """
+    The miss function of a shot (the kernel's result tuple) aiming at rest at s_f.
+
+    (s_stop - s_f) / s_f if it stops early; sd_f^2 / (2 |sdd_f| s_f) if it passes s_f
+    decelerating; +1 (too fast) above the maximum velocity curve or across a velocity
+    limit; below -1 if it is still moving after all steps. ``what`` names the shot in
+    the PmpFailure raised for a non-finite state or a start that does not move.
+    """
+    status, _, t_end, s_end, sd_end, u_end, E = out[:7]
+    if not all(np.isfinite((t_end, s_end, sd_end, u_end, E))):
+        raise PmpFailure(f'{what} produced a non-finite state '
+                         f'(status {status}, s = {s_end:.4g}, sd = {sd_end:.4g})')
+    if status == K.STOPPED:
+        return (s_end - s_f) / s_f
+    if status == K.PASSED_END:
+        return sd_end ** 2 / (2.0 * -u_end * s_f) if u_end < 0 else 1.0 + sd_end
+    if status in (K.ABOVE_MVC, K.VEL_CROSSED):
+        return 1.0
+    if status == K.OUT_OF_STEPS:
+        return (s_end - s_f) / s_f - 1.0
+    raise PmpFailure(f'{what}: the optimal control at rest does not move the arm forward '
+                     f'(status {status})')
+
+
+def bracket(f, guess, scale, max_expand=60):
+    """Find a < b with f(a) < 0 < f(b), starting at guess with step scale."""
+    fa = f(guess)
+    if fa == 0.0:
+        return guess, guess
+    step = abs(scale)
+    a = guess
+    for _ in range(max_expand):
+        b = a + step if fa < 0 else a - step
+        fb = f(b)
+        if (fb > 0) != (fa > 0) or fb == 0.0:
+            return (a, b) if a < b else (b, a)
+        a, fa = b, fb
+        step *= 2.0
+    raise PmpFailure(f'no sign change of the miss function found from {guess:.6g}')
+
+
+def shot_motion(pd, eps2, t, y, dy, u, arc, H, bjoint=None):
+    """
+    The ShotMotion of a converged shot's nodes, its last node made the rest point.
+
+    A shot that passes s_f with the (tolerated) speed sd_f > 0 and u < 0 is continued to
+    its stop, sd_f / |u| later (s moves by sd_f^2 / (2 |u|), far below the tolerance), so
+    the motion ends at rest without a jump in speed.
+    """
+    y = y.copy()
+    t = t.copy()
+    if y[-1, 1] > 0 and u[-1] < 0:
+        dt = y[-1, 1] / -u[-1]
+        t[-1] += dt
+        y[-1, 0] += 0.5 * y[-1, 1] * dt
+        y[-1, 2:] += dy[-1, 2:] * dt
+    y[-1, 1] = 0.0
+    if bjoint is not None and not np.any(bjoint >= 0):
+        bjoint = None
+    return ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bjoint)
+
+
+def join(parts):
+    """
+    One motion's node arrays (t, y, dy, u, arc, H, bjoint) from consecutive shot pieces
+    [(t, y, dy, u, arc, H, joint)], each recorded from t = 0 and E = 0 and starting where
+    the previous one ends; joint: the velocity boundary the piece starts on (-1: none),
+    recorded where its arc is VELOCITY.
+
+    A junction keeps both nodes, at the same time: the end of one piece and the start of
+    the next. The state is continuous there but the costates jump at a boundary entry
+    (and differ by the junction residual elsewhere), so an interval between nodes never
+    spans two pieces: every state between nodes is interpolated within its own piece.
+    """
+    out = [[] for _ in range(7)]
+    t0, E0 = 0.0, 0.0
+    for t, y, dy, u, arc, H, joint in parts:
+        y = y.copy()
+        y[:, 4] += E0
+        for k, x in enumerate((t + t0, y, dy, u, arc, H,
+                               np.where(arc == K.VELOCITY, joint, -1))):
+            out[k].append(x)
+        t0, E0 = out[0][-1][-1], out[1][-1][-1, 4]
+    return tuple(np.concatenate(x) for x in out)
+
+
+def free_time_guess(pd, eps2):
+    """Duration of the unconstrained optimum of one joint with the path's mean inertia."""
+    mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
+    return (36.0 * eps2 * mbar ** 2 * pd.length ** 2) ** 0.25
+
+
+def boundary(pd, joint, s):
+    """V_j(s) = v_j / |q_j'(s)| and dV_j/ds at one s: joint j's velocity boundary."""
+    return K.boundary(pd.s, pd.coef, pd.velocity_state(), int(joint), float(s))
+
+
+def lam1_from_H(pd, eps2, s, sd, lam2, joint=-1):
+    """lam1 that makes H = 0 at (s, sd) with lam2 (the control follows from lam2 alone,
+    or rides joint's velocity boundary)."""
+    return K.start_lam1(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), eps2,
+                        float(s), float(sd), float(lam2), int(joint))
+
+
+def pd_dq(pd, s):
+    """q'(s) (K, n) from the path-dynamics splines (exact: q' is quadratic per segment)."""
+    k = pd.interval(s)
+    d = (s - pd.s[k])[:, None]
+    c = pd.coef[k][:, :, 3 * pd.n:4 * pd.n]
+    return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
+
+
+def velocity_excess(pd, motion, tol):
+    """s where the motion's nodes first break a velocity limit by more than tol, or None."""
+    if pd.v_max is None:
+        return None
+    s, sd = motion.y[:, 0], motion.y[:, 1]
+    ratio = np.max(np.abs(pd_dq(pd, s)) * sd[:, None] / pd.v_max, axis=1)
+    over = ratio > 1 + tol
+    return float(s[np.argmax(over)]) if over.any() else None
+
+
+def seed_arcs(pd, guess, margin=1e-3):
+    """
+    Velocity boundary arcs of a grid motion: [(s_first, s_last, joint)], one per run of
+    grid nodes within ``margin`` of a limit and on the same joint's.
+    """
+    if pd.v_max is None or not hasattr(guess, 'x'):
+        return []
+    dq = np.abs(pd_dq(pd, guess.s))
+    with np.errstate(divide='ignore'):
+        ratio = np.sqrt(guess.x)[:, None] * dq / pd.velocity_state()[None, :pd.n]
+    joint = np.argmax(ratio, axis=1)
+    riding = np.max(ratio, axis=1) >= 1.0 - margin
+    arcs = []
+    for k in np.flatnonzero(riding):
+        if arcs and arcs[-1][3] == k - 1 and arcs[-1][2] == joint[k]:
+            arcs[-1][1], arcs[-1][3] = guess.s[k], k
+        else:
+            arcs.append([guess.s[k], guess.s[k], int(joint[k]), k])
+    return [(a, b, j) for a, b, j, _ in arcs]

@@ -1,0 +1,124 @@
+"""
+The strategy ladder: the shooting strategies tried in turn on one problem.
+
+Every rung has the same interface, ``rung(problem) -> PmpSolution``, raising PmpFailure
+with its reason; an answer counts only if it passes the shared check (velocity limits
+kept at every node, and a finite result). :func:`solve` walks :data:`RUNGS` in order,
+skipping the rungs that do not apply, and keeps the reasons of those that failed for
+the message.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import multiple, phases, single
+from .common import PmpFailure, free_time_guess, seed_arcs, velocity_excess
+
+SEED_INTERVALS = 150   # intervals of the coarse direct solution that seeds multiple shooting
+SEGMENTS = 64          # segments of multiple shooting, at equal fractions of the seed's time
+
+
+@dataclass
+class Problem:
+    """
+    One time-energy problem for the shooting strategies.
+
+    pd: PathDynamics; eps2: eps^2 > 0; t_ref [s]: a duration scale (the TOPP-RA time);
+    velocity_limited: whether the time-optimal motion reaches a velocity limit (then the
+    optimum may ride one, which single shooting cannot); n_steps: RK4 steps over the
+    motion (shorter where the error control asks); deadline: time.monotonic() value
+    after which PlanningTimeout is raised; tol: accepted relative residual.
+    """
+
+    pd: object
+    eps2: float
+    t_ref: float
+    velocity_limited: bool = False
+    n_steps: int = 2000
+    deadline: float = None
+    tol: float = 1e-6
+    _seed: dict = field(default_factory=dict)
+
+    def seed(self):
+        """A coarse direct solution (SEED_INTERVALS intervals of pd's grid, any number of
+        waypoints) and its velocity arcs; computed once."""
+        if not self._seed:
+            from ..direct import DirectFailure, solve_direct
+            try:
+                guess = solve_direct(self.pd, self.eps2 ** 0.5, self.deadline,
+                                     nodes=seed_nodes(self.pd, SEED_INTERVALS))
+            except DirectFailure as exc:
+                raise PmpFailure(f'the seed: {exc}') from None
+            self._seed.update(guess=guess, arcs=seed_arcs(self.pd, guess))
+        return self._seed['guess'], self._seed['arcs']
+
+    @property
+    def t_guess(self):
+        return max(self.t_ref, free_time_guess(self.pd, self.eps2))
+
+
+def seed_nodes(pd, n):
+    """About n grid intervals of pd, spaced like JointPath.grid (clustered at the ends)."""
+    xi = np.linspace(0.0, 1.0, n + 1)
+    want = 0.5 * pd.length * (1.0 - np.cos(np.pi * xi))
+    return np.unique(np.clip(np.searchsorted(pd.s, want), 0, len(pd.s) - 1))
+
+
+def _single(p):
+    return single.shoot(p.pd, p.eps2, p.t_guess, p.n_steps, p.deadline, p.tol)
+
+
+def _multiple(p):
+    guess, arcs = p.seed()
+    return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
+
+
+def _phases(p):
+    return phases.solve(p.pd, p.eps2, p.t_guess, p.n_steps, p.deadline, p.tol)
+
+
+def _continuation(p):
+    return single.continuation(p.pd, p.eps2, p.t_ref, p.n_steps, p.deadline, p.tol)
+
+
+@dataclass(frozen=True)
+class Rung:
+    name: str
+    solve: object          # Problem -> PmpSolution
+    applies: object        # Problem -> bool
+
+
+# the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
+# shooting from a coarse direct seed, with the seed's velocity arcs; velocity arcs phase
+# by phase; the paper's continuation in eps
+RUNGS = (
+    Rung('single shooting', _single, lambda p: not p.velocity_limited),
+    Rung('multiple shooting', _multiple, lambda p: True),
+    Rung('velocity arcs phase by phase', _phases, lambda p: p.velocity_limited),
+    Rung('continuation', _continuation, lambda p: not p.velocity_limited),
+)
+
+
+def solve(problem, rungs=RUNGS):
+    """
+    The first rung's answer that passes the check; raises PmpFailure naming every rung's
+    reason if none does. PlanningTimeout passes through.
+    """
+    reasons = []
+    for rung in rungs:
+        if not rung.applies(problem):
+            continue
+        try:
+            sol = rung.solve(problem)
+            over = velocity_excess(problem.pd, sol.motion, problem.tol)
+            if over is not None:
+                raise PmpFailure(f'its motion breaks a velocity limit at s = {over:.4g}')
+            if not np.isfinite(sol.duration + sol.energy):
+                raise PmpFailure('its motion is not finite')
+        except PmpFailure as exc:
+            reasons.append(f'{rung.name}: {exc}')
+            continue
+        sol.failed = reasons
+        return sol
+    raise PmpFailure('; '.join(reasons))

@@ -1,0 +1,544 @@
+"""
+Multiple shooting on the PMP boundary-value problem, seeded by a coarse direct solution.
+
+The motion is cut at junctions s_1 < ... < s_M-1 along the path. Segment 0 starts at
+rest at s = 0 (lam2(0) from H = 0, lam1(0) unknown); the last segment is shot backwards
+from rest at s_f, as a forward shot on the reversed path (PathDynamics.reversed: its
+lam2(t_f) from H = 0 there, lam1(t_f) unknown), and meets the forward chain at s_M-1.
+Every other junction carries the start of its segment; lam1 there follows from H = 0
+(the problem is autonomous with free final time, so H = 0 holds along every segment):
+
+- fixed (s_i given): unknowns (sd, lam2);
+- entry onto joint j's velocity boundary: unknowns (s_in, lam2); the segment starts on
+  the boundary, sd = V_j(s_in), and rides it (kernel mode FORCE) to the next junction.
+  Conditions on the arriving segment: it reaches the boundary, sd = V_j, with the
+  boundary's control, u = V_j' V_j (a tangential entry: the control is continuous).
+  H = 0 on both sides then puts the costate jump on (-V_j', 1), as the optimality
+  conditions require; its size eta = lam2- - lam2+ >= 0 is checked;
+- boundary (s_i given, inside a velocity arc of the seed): unknown lam2, condition: the
+  arriving lam2;
+- exit from the boundary: unknowns (s_out, lam2); conditions: the arriving lam2
+  (the costate is continuous), and lam2 is the one whose interior control is the
+  boundary's (the multiplier of the boundary vanishes: the control is continuous).
+
+Each junction gives as many conditions as it has unknowns, the meeting junction two,
+(sd, lam2) of both chains, for lam1(0) and lam1(t_f). All segments of a residual are
+shot in one compiled call (kernel.segments); Newton's method runs on a sparse
+finite-difference Jacobian (each segment depends on the unknowns of its own start), and
+its iterates are shot in mode SOFT (through inadmissible states), the solution without.
+Along every ridden boundary the interior control must stay at or above the boundary's
+(a multiplier >= 0), or the seed's arc structure is not the optimum's.
+
+Junctions sit at equal fractions of the seed's time, split where a segment of the
+starting guess does not reach its end: the costate dynamics are unstable, fastest where
+the path's inertia is low, so a segment must be short there.
+"""
+
+import numpy as np
+from scipy import sparse
+from scipy.interpolate import CubicSpline
+from scipy.optimize import brentq
+from scipy.sparse.linalg import spsolve
+
+from . import kernel as K
+from .common import (PmpFailure, PmpSolution, PlanningTimeout, initial_costate, integrate,
+                     join, pd_dq, recorded, shot_motion)
+
+FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
+_KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT}
+_FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
+_ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
+
+
+class _Seed:
+    """A grid motion as a smooth guess: sd(s), u(s) and its velocity arcs."""
+
+    def __init__(self, guess, arcs):
+        self.guess = guess
+        self.fit = CubicSpline(guess.s, guess.x)
+        self.arcs = arcs
+        self.u_scale = float(np.max(np.abs(guess.a))) + 1e-9
+
+    def sd(self, s):
+        return float(np.sqrt(max(self.fit(s), 1e-12)))
+
+    def u(self, s):
+        return float(0.5 * self.fit(s, 1))
+
+    def arc_at(self, s):
+        """The joint of the seed's velocity arc that holds s strictly inside, or -1."""
+        for a, b, j in self.arcs:
+            if a < s < b:
+                return j
+        return -1
+
+
+class _Problem:
+    """The junctions, the unknowns and the residual of one multiple-shooting problem."""
+
+    def __init__(self, pd, rpd, eps2, nodes, dt, max_steps, deadline):
+        """nodes: [(s, kind, joint)] sorted by s; the last one (fixed) is the meeting."""
+        self.pd, self.rpd, self.eps2 = pd, rpd, eps2
+        self.nodes = list(nodes)
+        self.M = len(nodes) + 1                    # segments
+        self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
+        self.lam2_0 = initial_costate(pd, eps2)[0]
+        self.lam2_T = initial_costate(rpd, eps2)[0]
+        self.vst = pd.velocity_state()
+        self.shots = 0
+        # Z = [lam1_0, unknowns of junctions 1..M-2, lam1_T]; cols[i - 1] = (first, count)
+        self.cols, c = [], 1
+        for _, kind, _ in self.nodes[:-1]:
+            n = 1 if kind == BOUNDARY else 2
+            self.cols.append((c, n))
+            c += n
+        self.nz = c + 1
+        # the junction each residual row belongs to (rows are in junction order)
+        self.row_junction = np.concatenate([np.full(n, i) for i, (_, n) in
+                                            enumerate(self.cols, start=1)] +
+                                           [np.full(2, self.M - 1)]).astype(int)
+
+    def column_junction(self, c):
+        """Junction (1..M-2) whose unknown column c is; 0 and M-1 for lam1_0, lam1_T."""
+        if c == 0:
+            return 0
+        if c == self.nz - 1:
+            return self.M - 1
+        return int(self.row_junction[c - 1])
+
+    def position(self, i, Z):
+        """s of junction i (1..M-1) at Z."""
+        s, kind, _ = self.nodes[i - 1]
+        if kind in (ENTRY, EXIT) and i < self.M - 1:
+            return Z[self.cols[i - 1][0]]
+        return s
+
+    def arrays(self, Z):
+        """The per-segment arrays of kernel.segments at Z."""
+        M = self.M
+        kind = np.empty(M, np.int64)
+        back = np.zeros(M, np.bool_)
+        joint = np.full(M, -1, np.int64)
+        s0, a, lam2, lam1, target = (np.zeros(M) for _ in range(5))
+        kind[0], lam1[0], lam2[0] = K.SEG_REST, Z[0], self.lam2_0
+        for i in range(1, M - 1):
+            s, kd, j = self.nodes[i - 1]
+            c, _ = self.cols[i - 1]
+            kind[i], s0[i], joint[i] = _KIND[kd], s, j
+            if kd == BOUNDARY:
+                lam2[i] = Z[c]
+            else:
+                a[i], lam2[i] = Z[c], Z[c + 1]
+        for i in range(M - 1):
+            target[i] = self.position(i + 1, Z)
+        kind[M - 1], back[M - 1], lam1[M - 1], lam2[M - 1] = K.SEG_REST, True, Z[-1], self.lam2_T
+        target[M - 1] = self.pd.length - self.nodes[-1][0]
+        return kind, back, joint, s0, a, lam2, lam1, target
+
+    def shoot(self, arrays, soft=True):
+        """Arrival rows (status, s, sd, u, lam1, lam2) of the segments given by arrays."""
+        import time
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise PlanningTimeout('planning_timeout reached during multiple shooting')
+        out = np.empty((len(arrays[0]), 6))
+        pd, rpd = self.pd, self.rpd
+        K.segments(pd.s, pd.coef, pd.breaks, rpd.s, rpd.coef, rpd.breaks, pd.tau_lo, pd.tau_hi,
+                   self.vst, self.eps2, *arrays, self.dt, self.max_steps, soft, out)
+        self.shots += len(out)
+        return out
+
+    @staticmethod
+    def reached(out):
+        """Which arrival rows reached their end moving (finite, sd > 0)."""
+        return (out[:, 0] == K.PASSED_END) & (out[:, 2] > 0) & np.all(np.isfinite(out), axis=1)
+
+    def rows(self, i, arr, Z, back):
+        """Residual rows of junction i (1..M-1) from the arrival of segment i-1 (at the
+        meeting junction against the backward segment's, back); None if it is pushed off
+        the boundary it rides."""
+        if i == self.M - 1:
+            return np.array([arr[2] - back[2], arr[5] - back[5]])
+        s, kind, j = self.nodes[i - 1]
+        c, _ = self.cols[i - 1]
+        if kind == FIXED:
+            return np.array([arr[2] - Z[c], arr[5] - Z[c + 1]])
+        if kind == ENTRY:
+            V, dV = K.boundary(self.pd.s, self.pd.coef, self.vst, j, Z[c])
+            return np.array([arr[2] - V, arr[3] - dV * V])
+        V, dV = K.boundary(self.pd.s, self.pd.coef, self.vst, j, arr[1])
+        if not abs(arr[2] / V - 1.0) < _ON_BOUNDARY:
+            return None
+        if kind == EXIT:
+            return np.array([arr[5] - Z[c + 1],
+                             Z[c + 1] - lam2_of_control(self.pd, self.eps2, arr[1], V, dV * V)])
+        return np.array([arr[5] - Z[c]])
+
+    def residual(self, Z, out=None):
+        """(R, arrivals); R is None if a segment does not reach its end."""
+        if out is None:
+            out = self.shoot(self.arrays(Z))
+        if not np.all(self.reached(out)):
+            return None, out
+        R = np.empty(self.nz)
+        for i in range(1, self.M):
+            r = self.rows(i, out[i - 1], Z, out[-1])
+            if r is None:
+                return None, out
+            R[self.row_junction == i] = r
+        return R, out
+
+    def _perturb(self, arrays, r, c, sg, Zc):
+        """Row r of the segment arrays (segment sg) as at Zc, which moves only column c."""
+        kind, back, joint, s0, a, lam2, lam1, target = arrays
+        i = self.column_junction(c)
+        if i == 0 or i == self.M - 1:
+            lam1[r] = Zc[c]
+            return
+        c0, _ = self.cols[i - 1]
+        if sg == i - 1:                  # the previous segment: its target is this position
+            target[r] = Zc[c]
+        elif self.nodes[i - 1][1] == BOUNDARY:
+            lam2[r] = Zc[c]
+        elif c == c0:
+            a[r] = Zc[c]
+        else:
+            lam2[r] = Zc[c]
+
+    def moved_by(self, c):
+        """The segments whose start or end column c moves."""
+        i = self.column_junction(c)
+        if i in (0, self.M - 1):
+            return [i]
+        if self.nodes[i - 1][1] in (ENTRY, EXIT) and c == self.cols[i - 1][0]:
+            return [i - 1, i]              # the position is the previous segment's target
+        return [i]
+
+    def jacobian(self, Z, out, R, zscale):
+        """Finite differences of R in every unknown (forward, or backward where a forward
+        step makes a segment fail), all perturbed segments shot in one call."""
+        base = self.arrays(Z)
+        J = sparse.lil_matrix((self.nz, self.nz))
+        todo = list(range(self.nz))
+        for sign in (1.0, -1.0):
+            runs = [(c, sg) for c in todo for sg in self.moved_by(c)]
+            Zs = {}
+            for c in todo:
+                Zs[c] = Z.copy()
+                Zs[c][c] += sign * _FD_STEP * zscale[c]
+            picked = np.array([sg for _, sg in runs], dtype=int)
+            arrays = tuple(x[picked].copy() for x in base)
+            for r, (c, sg) in enumerate(runs):
+                self._perturb(arrays, r, c, sg, Zs[c])
+            res = self.shoot(arrays)
+            ok = self.reached(res)
+            new_arrivals = {}
+            for (c, sg), row, fine in zip(runs, res, ok):
+                new_arrivals.setdefault(c, {})[sg] = row if fine else None
+            failed = []
+            for c in todo:
+                moved = new_arrivals[c]
+                if any(row is None for row in moved.values()):
+                    failed.append(c)
+                    continue
+                arr = out.copy()
+                for sg, row in moved.items():
+                    arr[sg] = row
+                h = sign * _FD_STEP * zscale[c]
+                touched = {self.column_junction(c)} | {min(sg + 1, self.M - 1) for sg in moved}
+                touched.discard(0)
+                good = True
+                for i in sorted(touched):
+                    r = self.rows(i, arr[i - 1], Zs[c], arr[-1])
+                    if r is None:
+                        good = False
+                        break
+                    rows = np.flatnonzero(self.row_junction == i)
+                    for k, v in zip(rows, (r - R[rows]) / h):
+                        if v != 0.0:
+                            J[k, c] = v
+                if not good:
+                    failed.append(c)
+            todo = failed
+            if not todo:
+                return J.tocsc()
+        raise PmpFailure('a segment fails on both sides of the current iterate')
+
+
+def lam2_of_control(pd, eps2, s, sd, u):
+    """lam2 whose interior control (the unclipped minimiser of H) at (s, sd) is u."""
+    m, b, g = (x[0] for x in pd.evaluate(np.array([float(s)])))
+    return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
+
+
+def _place(pd, seed, n_seg):
+    """
+    Junctions [(s, kind, joint)] at equal fractions of the seed's time: an entry and an exit
+    for each velocity arc of the seed, boundary junctions inside it, fixed ones elsewhere
+    (none within half a seed interval of an arc's ends); the last one fixed (the meeting).
+    """
+    g = seed.guess
+    s_q = g.state(g.duration * np.arange(1, n_seg) / n_seg)[0]
+    margin = 0.5 * float(np.max(np.diff(g.s)))
+    nodes = []
+    for a, b, j in seed.arcs:
+        nodes += [(a, ENTRY, j), (b, EXIT, j)]
+    for s in s_q:
+        if any(a - margin < s < b + margin for a, b, _ in seed.arcs):
+            if any(a + margin < s < b - margin for a, b, _ in seed.arcs):
+                nodes.append((s, BOUNDARY, seed.arc_at(s)))
+            continue
+        nodes.append((s, FIXED, -1))
+    return _with_meeting(pd, sorted(nodes))
+
+
+def _with_meeting(pd, nodes):
+    if nodes[-1][1] != FIXED:
+        nodes.append((0.5 * (nodes[-1][0] + pd.length), FIXED, -1))
+    return nodes
+
+
+def _split(pd, seed, nodes, bad):
+    """The junctions with one more in the middle of each failing segment."""
+    pos = [0.0] + [s for s, _, _ in nodes] + [pd.length]
+    new = list(nodes)
+    for i in bad:
+        s = 0.5 * (pos[i] + pos[i + 1])
+        j = seed.arc_at(s)
+        new.append((s, FIXED if j < 0 else BOUNDARY, j))
+    return _with_meeting(pd, sorted(new))
+
+
+def _initial(prob, seed):
+    """
+    Unknowns, their scales and the residual scales from the seed: a junction's lam2 is the
+    one whose interior control is the seed's control there (on a velocity boundary: the
+    boundary's). lam2 is scaled by 2 eps^2 |m|^2 u_scale with the path's mean |m|^2 (the
+    local |m|^2 can be near zero, where the control is cheap).
+    """
+    pd, eps2 = prob.pd, prob.eps2
+    Z, zscale, rscale = np.zeros(prob.nz), np.ones(prob.nz), np.ones(prob.nz)
+    us = seed.u_scale
+    ls = 2.0 * eps2 * float(np.mean(np.sum(pd.m ** 2, axis=1))) * us
+    for i, (s, kind, j) in enumerate(prob.nodes[:-1], start=1):
+        c, _ = prob.cols[i - 1]
+        if kind == FIXED:
+            sd = seed.sd(s)
+            Z[c], Z[c + 1] = sd, lam2_of_control(pd, eps2, s, sd, seed.u(s))
+            zscale[c], zscale[c + 1] = sd, ls
+            rscale[c - 1], rscale[c] = sd, ls
+            continue
+        V, dV = K.boundary(pd.s, pd.coef, prob.vst, j, s)
+        lam2 = lam2_of_control(pd, eps2, s, V, dV * V)
+        if kind == BOUNDARY:
+            Z[c] = lam2
+            zscale[c] = rscale[c - 1] = ls
+        else:
+            Z[c], Z[c + 1] = s, lam2
+            zscale[c], zscale[c + 1] = pd.length / prob.M, ls
+            rscale[c - 1], rscale[c] = (V, us) if kind == ENTRY else (ls, ls)
+    s_m = prob.nodes[-1][0]
+    rscale[-2], rscale[-1] = seed.sd(s_m), ls
+    # lam1 at both ends: each end segment alone brought to the seed's speed at its junction
+    for col, seg, s_j in ((0, 0, prob.nodes[0][0]), (prob.nz - 1, prob.M - 1, s_m)):
+        Z[col] = _end_lam1(prob, Z, col, seg, seed.sd(s_j))
+        zscale[col] = abs(Z[col]) + 1e-9
+    return Z, zscale, rscale
+
+
+def _end_lam1(prob, Z, col, seg, sd_target):
+    """lam1 of an end segment (from rest) that reaches its junction at sd_target."""
+    T = prob.dt * prob.max_steps / 3.0
+    guess = 2.0 * (prob.lam2_0 if seg == 0 else prob.lam2_T) / max(T, 1e-9)
+
+    def f(x):
+        Zp = Z.copy()
+        Zp[col] = x
+        row = prob.shoot(tuple(v[seg:seg + 1] for v in prob.arrays(Zp)), soft=False)[0]
+        if row[0] == K.PASSED_END and np.isfinite(row[2]):
+            return row[2] / sd_target - 1.0
+        return -1.0 if row[0] == K.STOPPED else 1.0
+    a, fa = guess, f(guess)
+    step = 0.05 * abs(guess) + 1e-9
+    for _ in range(60):
+        b = a + step if fa < 0 else a - step
+        fb = f(b)
+        if (fb > 0) != (fa > 0):
+            return brentq(f, min(a, b), max(a, b), xtol=1e-12 * (abs(a) + 1e-12), maxiter=100)
+        a, fa = b, fb
+        step *= 2.0
+    raise PmpFailure("no lam1 brings an end segment to the seed's speed")
+
+
+def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25):
+    """Damped Newton on the junction conditions; returns (Z, J, arrivals, merit)."""
+    R, out = prob.residual(Z)
+    if R is None:
+        raise PmpFailure('a segment of the starting guess does not reach its end')
+    for it in range(max_iter):
+        merit = float(np.max(np.abs(R / rscale)))
+        if merit < tol:
+            return Z, J, out, merit
+        if J is None or it > 0:
+            J = prob.jacobian(Z, out, R, zscale)
+        step = spsolve(J, -R)
+        if not np.all(np.isfinite(step)):
+            raise PmpFailure(f'singular Newton system at iteration {it} (merit {merit:.2e})')
+        norm0 = np.linalg.norm(R / rscale)
+        alpha = 1.0
+        for _ in range(12):
+            Rn, out_n = prob.residual(Z + alpha * step)
+            if Rn is not None and np.linalg.norm(Rn / rscale) < norm0 * (1.0 - 1e-4 * alpha):
+                break
+            alpha *= 0.5
+        else:
+            raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
+                             f'{merit:.2e})')
+        Z, R, out = Z + alpha * step, Rn, out_n
+    raise PmpFailure(f'no convergence in {max_iter} Newton iterations')
+
+
+def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6,
+          max_refine=6):
+    """
+    The optimum by multiple shooting from the grid motion ``guess`` (a coarse direct
+    solution) with its velocity arcs ``arcs`` [(s_first, s_last, joint)]: Newton on a
+    quarter of the steps, then on all (step T / n_steps, T the seed's duration; shorter
+    where the kernel's error control asks). Returns a PmpSolution; raises PmpFailure.
+    """
+    h = float(np.max(np.diff(guess.s)))
+    # the seed's touches (arcs of one or two nodes) are left out: an arc is added where the
+    # motion without them breaks the limit
+    arcs = [(a, b, j) for a, b, j in arcs if b - a > h]
+    tried = []
+    for _ in range(4):
+        try:
+            return _solve_arcs(pd, eps2, guess, _merged(arcs), n_seg, n_steps, deadline, tol,
+                               max_refine)
+        except _Excess as exc:
+            # the optimum rides a limit the seed did not: add that arc and solve again
+            tried.append(f'{exc.joint} at s = {exc.s:.4g}')
+            arcs = arcs + [(exc.s - h, exc.s + h, exc.joint)]
+    raise PmpFailure('its motion still breaks velocity limits after adding arcs for '
+                     + ', '.join(tried))
+
+
+class _Excess(Exception):
+    """The converged motion breaks joint's velocity limit at s."""
+
+    def __init__(self, s, joint):
+        super().__init__(s, joint)
+        self.s, self.joint = s, joint
+
+
+def _merged(arcs):
+    """Arcs sorted by s, overlapping ones of the same joint merged."""
+    out = []
+    for a, b, j in sorted(arcs):
+        if out and out[-1][2] == j and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(b, out[-1][1]), j)
+        else:
+            out.append((a, b, j))
+    return out
+
+
+def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine):
+    seed = _Seed(guess, arcs)
+    rpd = pd.reversed()
+    T = guess.duration
+    nodes = _place(pd, seed, n_seg)
+    for _ in range(max_refine + 1):
+        prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
+                        deadline)
+        Z, zscale, rscale = _initial(prob, seed)
+        ok = prob.reached(prob.shoot(prob.arrays(Z)))
+        if np.all(ok):
+            break
+        nodes = _split(pd, seed, nodes, np.flatnonzero(~ok))
+    else:
+        raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
+    Z, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
+    prob.dt = T / n_steps
+    Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
+    strict = prob.shoot(prob.arrays(Z), soft=False)
+    if not np.all(prob.reached(strict)) or not np.allclose(strict, out, rtol=1e-9, atol=0):
+        raise PmpFailure('the converged motion leaves the admissible region (above the '
+                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
+    sol = _assemble(prob, Z, out, seed, merit)
+    over = _worst_excess(pd, sol.motion, tol)
+    if over is not None:
+        raise _Excess(*over)
+    return sol
+
+
+def _worst_excess(pd, motion, tol):
+    """(s, joint) where the motion's nodes break a velocity limit most, or None."""
+    if pd.v_max is None:
+        return None
+    s, sd = motion.y[:, 0], motion.y[:, 1]
+    ratio = np.abs(pd_dq(pd, s)) * sd[:, None] / pd.v_max
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    return (float(s[k]), int(j)) if ratio[k, j] > 1 + tol else None
+
+
+def _assemble(prob, Z, out, seed, merit):
+    """Record every segment of the converged solution, check its multipliers and join it."""
+    pd, eps2 = prob.pd, prob.eps2
+    arrays = prob.arrays(Z)
+    parts, hmax = [], 0.0
+    for i in range(prob.M):
+        kind, back, joint, s0, a, lam2, lam1, target = (x[i] for x in arrays)
+        p = prob.rpd if back else pd
+        v, ss, sd, l1, l2 = K.segment_start(p.s, p.coef, p.tau_lo, p.tau_hi, prob.vst, eps2,
+                                            kind, joint, s0, a, lam2, lam1, False)
+        res, rec = integrate(p, eps2, target, (ss, sd, l1, l2), prob.dt, prob.max_steps, None,
+                             True, v)
+        t, y, dy, u, arc, H = recorded(res, rec)
+        hmax = max(hmax, float(np.max(np.abs(H))))
+        if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY):
+            _check_multiplier(pd, eps2, y, joint, seed.u_scale)
+        if kind == K.SEG_ENTRY:
+            eta = out[i - 1][5] - l2           # lam2 before the entry - lam2 after
+            if eta < -1e-9 * (abs(l2) + abs(out[i - 1][5])):
+                raise PmpFailure(f'the velocity boundary arc of joint {joint} entered at s = '
+                                 f'{ss:.4g} has a negative jump ({eta:.3g}): the seed\'s arc '
+                                 'structure is not the optimum\'s')
+        if back:
+            t, y, dy, u, arc = _forward_time(pd.length, t, y, dy, u, arc)
+            H = H[::-1]
+        parts.append((t, y, dy, u, arc, H, joint if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY)
+                      else -1))
+    motion = shot_motion(pd, eps2, *join(parts))
+    n_arcs = sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
+    return PmpSolution(motion=motion, lam1=float(Z[0]), lam2=prob.lam2_0, residual=merit,
+                       max_abs_H=hmax, shots=prob.shots,
+                       method=f'multiple shooting ({prob.M} segments'
+                              + (f', {n_arcs} velocity arcs)' if n_arcs else ')'))
+
+
+def _check_multiplier(pd, eps2, y, joint, u_scale):
+    """Riding a velocity boundary needs the interior control at or above the boundary's."""
+    s, sd, lam2 = y[:, 0], y[:, 1], y[:, 3]
+    m, b, g = pd.evaluate(s)
+    mm = np.sum(m * m, axis=1)
+    u_int = -(lam2 / (2.0 * eps2) + np.sum(m * (b * (sd ** 2)[:, None] + g), axis=1)) / mm
+    dq = np.array([K.boundary(pd.s, pd.coef, pd.velocity_state(), joint, x)[1] for x in s])
+    low = u_int - dq * sd
+    if np.min(low) < -1e-6 * u_scale:
+        k = int(np.argmin(low))
+        raise PmpFailure(f'the velocity boundary arc of joint {joint} has a negative multiplier '
+                         f'at s = {s[k]:.4g}: the seed\'s arc structure is not the optimum\'s')
+
+
+def _forward_time(L, t, y, dy, u, arc):
+    """A recorded backward segment (a forward shot on the reversed path) in forward time."""
+    t = t[-1] - t[::-1]
+    y, dy, u, arc = y[::-1].copy(), dy[::-1].copy(), u[::-1], arc[::-1].copy()
+    y[:, 0] = L - y[:, 0]
+    y[:, 3] = -y[:, 3]
+    y[:, 4] = y[0, 4] - y[:, 4]
+    dy[:, 1] = -dy[:, 1]
+    dy[:, 2] = -dy[:, 2]
+    up = arc == K.UPPER
+    arc[arc == K.LOWER] = K.UPPER
+    arc[up] = K.LOWER
+    return t, y, dy, -u, arc

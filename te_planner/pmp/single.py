@@ -1,0 +1,105 @@
+"""
+Single shooting on lam1(0) (Shiller 1994), and the paper's continuation in eps.
+
+With H = 0 at the start (free final time, autonomous problem) lam2(0) follows from the
+control at rest, so the only unknown is lam1(0). It is found by a bracketing root
+search on the miss function (common.end_miss), increasing in lam1 (a larger lam1 lowers
+lam2 and so raises the control). A sign change is not taken as a root: the residual at
+the end (distance to s_f and speed there) is checked, since at small eps the miss
+function was seen to jump.
+"""
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .common import (PmpFailure, PmpSolution, bracket, end_miss, end_residual,
+                     free_time_guess, initial_costate, integrate, recorded, shot_motion)
+
+
+class _Shooter:
+    """Miss function of lam1(0) at fixed eps^2 and step; counts shots."""
+
+    def __init__(self, pd, eps2, lam2, dt, max_steps, deadline):
+        self.pd, self.eps2, self.lam2 = pd, eps2, lam2
+        self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
+        self.shots = 0
+        self.last = None
+
+    def run(self, lam1, record=False):
+        self.shots += 1
+        out, rec = integrate(self.pd, self.eps2, self.pd.length, (0.0, 0.0, lam1, self.lam2),
+                             self.dt, self.max_steps, self.deadline, record)
+        self.last = out
+        return out, rec
+
+    def miss(self, lam1):
+        out, _ = self.run(lam1)
+        return end_miss(out, self.pd.length, f'the shot from lam1 = {lam1:.6g}')
+
+
+def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
+    """
+    lam1(0) by bracketing and Brent's method: a coarse pass (a quarter of the steps, loose
+    root), then n_steps over the coarse duration with a tight root near the coarse one.
+    Returns a PmpSolution; raises PmpFailure.
+    """
+    lam2, _, _ = initial_costate(pd, eps2)
+    if lam1_guess is None:
+        lam1_guess = 2.0 * lam2 / t_guess  # exact for one joint of constant inertia
+    dt = t_guess / max(200, n_steps // 4)
+    shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(60 * t_guess / dt) + 100,
+                       deadline=deadline)
+    a, b = bracket(shooter.miss, lam1_guess, 0.1 * abs(lam1_guess) + 1e-12)
+    lam1 = brentq(shooter.miss, a, b, xtol=1e-10 * max(1.0, abs(a)), rtol=1e-10, maxiter=200) \
+        if a != b else a
+    t_f = shooter.last[2]
+    shots = shooter.shots
+    dt = t_f / n_steps
+    shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(3 * n_steps) + 100, deadline=deadline)
+    a, b = bracket(shooter.miss, lam1, 1e-6 * abs(lam1) + 1e-12)
+    lam1 = brentq(shooter.miss, a, b, xtol=1e-15 * max(1.0, abs(a)), rtol=1e-15,
+                  maxiter=300) if a != b else a
+    # choose whichever bracket end leaves the smaller residual
+    best = None
+    for cand in (lam1, a, b):
+        out, rec = shooter.run(cand, record=True)
+        res = end_residual(out[3], out[4], out[2], pd.length)
+        if best is None or res < best[0]:
+            best = (res, cand, out, rec)
+    shots += shooter.shots
+    res, lam1, out, rec = best
+    s_end, sd_end = out[3], out[4]
+    if res > tol:
+        raise PmpFailure(
+            f'shooting at eps^2 = {eps2:.3g} converged to a jump of the miss function: '
+            f'the motion ends {s_end - pd.length:+.3g} from the end of the path with speed '
+            f'{sd_end:.3g} (tolerance {tol:.1g} of the path length)')
+    t, y, dy, u, arc, H = recorded(out, rec)
+    return PmpSolution(motion=shot_motion(pd, eps2, t, y, dy, u, arc, H), lam1=lam1, lam2=lam2,
+                       residual=res, max_abs_H=float(np.max(np.abs(H))), shots=shots)
+
+
+def continuation(pd, eps2, t_ref, n_steps, deadline, tol, factor=0.2):
+    """The paper's continuation: solve eps^2 = 1, then smaller eps^2, each seeding the next."""
+    eps2_start = max(1.0, eps2)
+    sequence = [eps2_start]
+    while sequence[-1] * factor > eps2:
+        sequence.append(sequence[-1] * factor)
+    if sequence[-1] != eps2:
+        sequence.append(eps2)
+    lam1, t_f, steps = None, max(t_ref, free_time_guess(pd, eps2_start)), []
+    for i, e2 in enumerate(sequence):
+        try:
+            sol = shoot(pd, e2, t_f, n_steps, deadline, tol, lam1)
+        except PmpFailure as exc:
+            raise PmpFailure(f'from eps^2 = {eps2_start:g}, failed at eps^2 = {e2:.3g}: '
+                             f'{exc}') from None
+        if i + 1 < len(sequence):
+            # lam1 scales roughly like sqrt(eps) for a free (unconstrained) motion
+            ratio = (sequence[i + 1] / e2) ** 0.25
+            lam1, t_f = sol.lam1 * ratio, sol.duration
+        steps.append((e2, sol.duration, sol.shots))
+    sol.continuation = steps
+    sol.shots = sum(s[2] for s in steps)
+    sol.method = 'continuation'
+    return sol

@@ -341,13 +341,17 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
     atol[3] = 1e-9 * (abs(lam2_0) + abs(lam1_0) * dt) + 1e-300
     for step in range(max_steps):
         err = 0.0
+        fresh = False        # u5, arc5, H5, j5, k5: the right-hand side at yn
         while True:
             kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, hs, kk, KMAX, val, der, tau,
                       k1, k2, k3, k4, tmp, yn)
-            if hs <= hmin or not (yn[1] > 0.0 and yn[0] < s_f):
+            if not (yn[1] > 0.0 and yn[0] < s_f):
                 break
-            _, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der, tau,
-                                 k5)
+            u5, arc5, H5, kk, j5 = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der,
+                                       tau, k5)
+            fresh = True
+            if hs <= hmin:
+                break
             err = 0.0
             for i in range(4):
                 err = max(err, abs(hs / 6.0 * (k4[i] - k5[i])) / (abs(y[i]) + abs(yn[i])
@@ -372,6 +376,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                 if abs(dh) <= 1e-15 * hs:
                     break
             nb += 1
+            fresh = False
             if yn[1] <= 0.0:  # stopped before the waypoint: redo the full step below
                 h = hs
                 kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, hs, kk, KMAX, val, der, tau,
@@ -381,9 +386,8 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             # the control law switches inside the step (interior <-> bound, or another
             # joint's limit becomes the binding one): the right-hand side is only C0 or
             # even C-1 there, so redo the step in NSUB sub-steps to keep the error small
-            _, arc_n, _, kk, j_n = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der,
-                                       tau, k2)
-            if arc_n != arc or j_n != jj:
+            if arc5 != arc or j5 != jj:
+                fresh = False
                 hsub = hs / NSUB
                 for i in range(5):
                     ys[i] = y[i]
@@ -451,7 +455,13 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
         for i in range(5):
             y[i] = yn[i]
         hs = min(dt, hs * min(2.0, 0.9 * (STEP_TOL / max(err, 1e-300)) ** (1.0 / 3.0)))
-        u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der, tau, k1)
+        if fresh:
+            for i in range(5):
+                k1[i] = k5[i]
+            u, arc, H, jj = u5, arc5, H5, j5
+        else:
+            u, arc, H, kk, jj = rhs(grid, coef, tlo, thi, vst, eps2, y, kk, KMAX, val, der,
+                                    tau, k1)
         if record:
             _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, nodes, t, y, k1, u, arc, H)
         nodes += 1

@@ -50,22 +50,31 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
     shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(60 * t_guess / dt) + 100,
                        deadline=deadline)
     a, b = bracket(shooter.miss, lam1_guess, 0.1 * abs(lam1_guess) + 1e-12)
-    lam1 = brentq(shooter.miss, a, b, xtol=1e-10 * max(1.0, abs(a)), rtol=1e-10, maxiter=200) \
+    lam1 = brentq(shooter.miss, a, b, xtol=1e-7 * max(1.0, abs(a)), rtol=1e-7, maxiter=200) \
         if a != b else a
     t_f = shooter.last[2]
     shots = shooter.shots
     dt = t_f / n_steps
     shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(3 * n_steps) + 100, deadline=deadline)
-    a, b = bracket(shooter.miss, lam1, 1e-6 * abs(lam1) + 1e-12)
-    lam1 = brentq(shooter.miss, a, b, xtol=1e-15 * max(1.0, abs(a)), rtol=1e-15,
-                  maxiter=300) if a != b else a
-    # choose whichever bracket end leaves the smaller residual
+    # the fine root: secant steps from the coarse one (the miss function is smooth there:
+    # a few shots); where they do not reach the tolerance, bracketing and Brent's method
     best = None
-    for cand in (lam1, a, b):
-        out, rec = shooter.run(cand, record=True)
+    root = _secant(shooter.miss, lam1, lam1 * (1 + 1e-6) + 1e-12, 0.1 * tol ** 2)
+    if root is not None:
+        out, rec = shooter.run(root, record=True)
         res = end_residual(out[3], out[4], out[2], pd.length)
-        if best is None or res < best[0]:
-            best = (res, cand, out, rec)
+        if res <= tol:
+            best = (res, root, out, rec)
+    if best is None:
+        a, b = bracket(shooter.miss, lam1, 1e-6 * abs(lam1) + 1e-12)
+        lam1 = brentq(shooter.miss, a, b, xtol=1e-15 * max(1.0, abs(a)), rtol=1e-15,
+                      maxiter=300) if a != b else a
+        # choose whichever bracket end leaves the smaller residual
+        for cand in (lam1, a, b):
+            out, rec = shooter.run(cand, record=True)
+            res = end_residual(out[3], out[4], out[2], pd.length)
+            if best is None or res < best[0]:
+                best = (res, cand, out, rec)
     shots += shooter.shots
     res, lam1, out, rec = best
     s_end, sd_end = out[3], out[4]
@@ -77,6 +86,19 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
     t, y, dy, u, arc, H = recorded(out, rec)
     return PmpSolution(motion=shot_motion(pd, eps2, t, y, dy, u, arc, H), lam1=lam1, lam2=lam2,
                        residual=res, max_abs_H=float(np.max(np.abs(H))), shots=shots)
+
+
+def _secant(f, x0, x1, ftol, max_iter=8):
+    """A root of f by secant steps from x0, x1 (|f| < ftol), or None."""
+    f0, f1 = f(x0), f(x1)
+    for _ in range(max_iter):
+        if abs(f1) < ftol:
+            return x1
+        if f1 == f0:
+            return None
+        x0, f0, x1 = x1, f1, x1 - f1 * (x1 - x0) / (f1 - f0)
+        f1 = f(x1)
+    return x1 if abs(f1) < ftol else None
 
 
 def continuation(pd, eps2, t_ref, n_steps, deadline, tol, factor=0.2):

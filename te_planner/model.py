@@ -24,8 +24,9 @@ class ModelError(ValueError):
 # Table 1 of Shiller (ICRA 1994): two links of 1.0 m, centre of mass at 0.5 m,
 # 1 kg, 0.08 kg m^2 about the centre of mass, torque limits 40 and 20 N m. The
 # joint axes are vertical (z) and gravity acts along -z, so gravity exerts no
-# torque: the arm moves in a horizontal plane, as in the paper. Velocity limits
-# are set high enough never to bind on the paper's problem (the paper has none).
+# torque: the arm moves in a horizontal plane, as in the paper. The joints are continuous
+# (the paper's direct-drive arm has no position limits). Velocity limits are set high
+# enough never to bind on the paper's problem (the paper has none).
 BUILTIN_URDF = """<?xml version="1.0"?>
 <robot name="shiller_two_link">
   <link name="base"/>
@@ -44,18 +45,18 @@ BUILTIN_URDF = """<?xml version="1.0"?>
     </inertial>
   </link>
   <link name="tool"/>
-  <joint name="joint1" type="revolute">
+  <joint name="joint1" type="continuous">
     <parent link="base"/>
     <child link="link1"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.14159265" upper="3.14159265" effort="40.0" velocity="100.0"/>
+    <limit effort="40.0" velocity="100.0"/>
   </joint>
-  <joint name="joint2" type="revolute">
+  <joint name="joint2" type="continuous">
     <parent link="link1"/>
     <child link="link2"/>
     <origin xyz="1.0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.14159265" upper="3.14159265" effort="20.0" velocity="100.0"/>
+    <limit effort="20.0" velocity="100.0"/>
   </joint>
   <joint name="tool_joint" type="fixed">
     <parent link="link2"/>

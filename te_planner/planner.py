@@ -29,10 +29,13 @@ from .model import ModelError
 from .path import JointPath
 from .path_dynamics import compute_path_dynamics
 from . import pmp
-from .sampling import check_samples, sample_trajectory
+from .sampling import check_samples, sample_times, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
+# the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
+# waypoint closer than this to the one before it is dropped
+MIN_STEP = 1e-6
 
 
 class PlanningError(ValueError):
@@ -57,7 +60,9 @@ class PlannerSettings:
     the path grid (TOPP-RA, direct, and the path-dynamics splines of pmp);
     pmp_steps: RK4 steps over the motion; sample_period [s] of the output;
     max_waypoints: cap on the waypoints of one request; planning_timeout [s]
-    (0: none); tolerance: relative tolerance for limits and end residuals;
+    (0: none, else it covers the whole request, sampling included); tolerance: relative
+    tolerance for limits and end residuals; max_points: the most trajectory points one
+    answer may hold (checked before sampling);
     strict_checks: a failed check of the published samples
     (:func:`te_planner.sampling.check_samples`) fails the request as an internal
     error instead of being reported in the message.
@@ -71,6 +76,7 @@ class PlannerSettings:
     max_waypoints: int = 1000
     planning_timeout: float = 10.0
     tolerance: float = 1e-6
+    max_points: int = 100000
     strict_checks: bool = STRICT_CHECKS
 
 
@@ -203,11 +209,22 @@ class Planner:
                         f'path.points[{k}].positions[{names.index(model.joint_names[i])}] '
                         f'(joint {model.joint_names[i]!r}) = {_fmt(v)} is outside the joint '
                         f'limits [{_fmt(lo)}, {_fmt(hi)}]')
-        # consecutive duplicates are dropped (a pause is not a path); all equal is an error
-        keep = [0] + [k for k in range(1, len(W)) if np.any(W[k] != W[k - 1])]
+        # a waypoint within MIN_STEP of the one kept before it is dropped (a pause is not a
+        # path, and a spline segment that short bends without bound); nothing left to move
+        # along is an error
+        keep = [0]
+        for k in range(1, len(W)):
+            if np.linalg.norm(W[k] - W[keep[-1]]) >= MIN_STEP:
+                keep.append(k)
         if len(keep) < 2:
-            raise PlanningError('all waypoints in path.points are equal: there is no motion '
-                                'to plan')
+            if np.all(W == W[0]):
+                raise PlanningError('all waypoints in path.points are equal: there is no '
+                                    'motion to plan')
+            far = int(np.argmax(np.linalg.norm(W - W[0], axis=1)))
+            raise PlanningError(
+                f'the path is too short to plan: every waypoint of path.points is within '
+                f'{_fmt(np.linalg.norm(W[far] - W[0]))} of waypoint 0 (the farthest: waypoint '
+                f'{far}), below the shortest step {MIN_STEP:g} (joint-space distance, rad or m)')
         return model, W[keep], eps, method, len(W) - len(keep), [int(k) for k in keep]
 
     def _plan(self, joint_names, waypoints, epsilon, method, settings, start):
@@ -226,18 +243,28 @@ class Planner:
         diag = {'dropped_duplicate_waypoints': dropped, 'grid_intervals': len(pd.s) - 1}
         notes = []
         if dropped:
-            notes.append(f'dropped {dropped} repeated waypoint(s)')
+            notes.append(f'dropped {dropped} repeated waypoint(s) (each within {MIN_STEP:g} '
+                         'of the waypoint before it)')
         used = method
-        if eps == 0.0 or method == 'toppra':
+        if eps ** 2 < np.finfo(float).tiny or method == 'toppra':
             used, motion = 'toppra', topp
             if method != 'toppra':
-                notes.append('eps = 0: time-optimal (TOPP-RA)')
+                notes.append('eps = 0: time-optimal (TOPP-RA)' if eps == 0 else
+                             f'eps = {eps:g} gives eps^2 = {eps ** 2:g}, below the smallest '
+                             'normal double: planned as the time-optimal problem (TOPP-RA)')
         elif method == 'pmp':
             motion, used = self._pmp(model, path, pd, eps, topp, settings, deadline, diag, notes)
         else:
             motion = self._direct(pd, eps, diag, deadline, settings)
         energy = motion.energy(pd)
         eps_used = 0.0 if used == 'toppra' else eps
+        points = len(sample_times(motion.duration, settings.sample_period))
+        if points > settings.max_points:
+            raise PlanningError(
+                f'the motion takes {_fmt(motion.duration)} s: at sample_period '
+                f'{_fmt(settings.sample_period)} s that is {points} trajectory points, more '
+                f'than max_trajectory_points ({settings.max_points}); raise sample_period or '
+                'max_trajectory_points (or lower epsilon for a faster motion)')
         traj = sample_trajectory(model, path, motion, settings.sample_period)
         check = check_samples(path, motion, traj, eps_used ** 2, motion.duration +
                               eps_used ** 2 * energy)
@@ -247,12 +274,22 @@ class Planner:
                 raise SampleCheckError(check.describe(model.joint_names))
             notes.append('WARNING, the published samples fail their check: '
                          + check.describe(model.joint_names))
+        _check_deadline(deadline, settings, 'sampling the trajectory')
         diag['max_torque_ratio'] = float(np.max(np.abs(traj.tau) / model.torque_limits))
         diag['max_velocity_ratio'] = float(np.max(np.abs(traj.qd) / model.velocity_limits))
         t_f = motion.duration
-        diag['gap_to_time_optimal'] = t_f / topp.duration - 1.0
-        msg = [f'{used}: t_f = {_fmt(t_f)} s ({100 * diag["gap_to_time_optimal"]:+.2f} % vs '
-               f'time-optimal {_fmt(topp.duration)} s)']
+        diag['gap_to_time_optimal'] = gap = t_f / topp.duration - 1.0
+        if gap >= 0 or used == 'toppra':
+            msg = [f'{used}: t_f = {_fmt(t_f)} s ({100 * gap:+.2f} % vs time-optimal '
+                   f'{_fmt(topp.duration)} s)']
+        else:
+            # TOPP-RA holds the limits at both ends of each of its grid intervals with one
+            # sdd, so on torque-bound arcs its time is first-order accurate and above the
+            # time optimum: a plan near the time optimum can be faster than it
+            msg = [f'{used}: t_f = {_fmt(t_f)} s (at the time-optimal time to the accuracy of '
+                   f'the time-optimal baseline: TOPP-RA on {len(pd.s) - 1} grid intervals, '
+                   f'{_fmt(topp.duration)} s, errs above the time optimum by the '
+                   f'{100 * -gap:.2f} % it is slower than this plan)']
         if 'shooting_residual' in diag:
             msg.append(f'{diag["shooting"]}: residual {diag["shooting_residual"]:.1e}, '
                        f'max|H| {diag["max_abs_H"]:.1e}, {diag["shots"]} shots')

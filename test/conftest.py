@@ -10,7 +10,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from te_planner.direct import solve_direct  # noqa: E402
-from te_planner.model import RobotModel  # noqa: E402
+from te_planner.model import BUILTIN_URDF, RobotModel  # noqa: E402
 from te_planner.path import JointPath  # noqa: E402
 from te_planner.path_dynamics import compute_path_dynamics  # noqa: E402
 
@@ -33,6 +33,17 @@ ONE_JOINT_URDF = """<robot name="one_joint">
 @pytest.fixture(scope='session')
 def arm():
     return RobotModel.builtin()
+
+
+# the built-in arm with position limits of +-pi (its joints are continuous), for the
+# position-limit checks
+LIMITED_ARM_URDF = BUILTIN_URDF.replace('type="continuous"', 'type="revolute"').replace(
+    '<limit effort=', '<limit lower="-3.14159265" upper="3.14159265" effort=')
+
+
+@pytest.fixture(scope='session')
+def limited_arm():
+    return RobotModel.from_urdf(LIMITED_ARM_URDF, gravity=False, tip_frame='tool')
 
 
 def one_joint_model(inertia):

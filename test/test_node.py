@@ -115,10 +115,7 @@ BAD_REQUESTS = [
     (['joint1', 'wrist'], [[0, 0], [1, 1]], "path.joint_names[1] 'wrist' is not a joint"),
     (['joint1', 'joint1'], [[0, 0], [1, 1]], "path.joint_names[1] 'joint1' is listed twice"),
     (['joint1', 'joint2'], [[0, 0], [1, 1, 1]], 'path.points[1].positions has 3 values for 2'),
-    (['joint1', 'joint2'], [[0, 0], [4.0, 1]],
-     "path.points[1].positions[0] (joint 'joint1') = 4 is outside the joint limits"),
-    (['joint1', 'joint2'], [[0, 0], [3.1, 0.0], [3.1, 1.0]],
-     "the curve through the waypoints leaves the limits of joint 'joint1' at s = "),
+    (['joint1', 'joint2'], [[0, 0], [1e-9, 0.0]], 'the path is too short to plan'),
 ]
 
 
@@ -211,8 +208,8 @@ def test_bad_start_parameter_stops_with_a_message():
     for arg, text in [('sample_period:=0.0', 'Parameter sample_period out of range'),
                       ('torque_limits:=[30,15]', "expecting type 'DOUBLE_ARRAY'"),
                       ('torque_limits:=[-1.0,2.0]', "torque_limits of joint 'joint1' is -1.0"),
-                      ('hold_positions:=[9.0,0.0]',
-                       "hold_positions['joint1'] = 9.0 is outside the joint limits")]:
+                      ('hold_positions:=[1.0,0.0,0.0]',
+                       'hold_positions has 3 entries; the model has 2 joints')]:
         out = _run_node(['-p', arg])
         assert out.returncode == 2 and text in out.stderr, (arg, out.stderr)
         assert 'Traceback' not in out.stderr

@@ -42,8 +42,8 @@ def _topic_messages():
     out.append((m, "path.points[1].positions[1] (joint 'joint2') is nan"))
     m = path_msg(['joint1', 'joint1'], [[0, 0], [1, 1]])
     out.append((m, "path.joint_names[1] 'joint1' is listed twice"))
-    m = path_msg(NAMES, [[0, 0], [0, -5.0]])
-    out.append((m, "(joint 'joint2') = -5 is outside the joint limits"))
+    m = path_msg(NAMES, [[0, 0], [0, 1e-9]])
+    out.append((m, 'the path is too short to plan'))
     m = path_msg(NAMES, [[0.01 * k, 0.0] for k in range(51)])
     out.append((m, 'path.points has 51 points: at most 50 are accepted (max_waypoints)'))
     return out

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
-from te_planner.model import RobotModel, example_robot_urdf
+from te_planner.model import ModelError, RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner
@@ -184,9 +184,37 @@ def test_gravity_beyond_a_torque_limit_is_a_result(panda):
         r.message
 
 
-def test_curve_leaving_position_limits_names_joint_and_place(arm):
-    r = Planner(arm).plan(['joint1', 'joint2'], [[0, 0], [3.1, 0.0], [3.1, 1.0]], 0.1, 'pmp')
+def test_curve_leaving_position_limits_names_joint_and_place(limited_arm):
+    planner = Planner(limited_arm)
+    r = planner.plan(['joint1', 'joint2'], [[0, 0], [3.1, 0.0], [3.1, 1.0]], 0.1, 'pmp')
     assert not r.success
     assert "leaves the limits of joint 'joint1'" in r.message
     assert 'between waypoints 1 and 2' in r.message and 'outside [-3.14159, 3.14159]' in \
         r.message
+    r = planner.plan(['joint1', 'joint2'], [[0, 0], [4.0, 1]], 0.1, 'pmp')
+    assert not r.success
+    assert "path.points[1].positions[0] (joint 'joint1') = 4 is outside the joint limits" in \
+        r.message
+    with pytest.raises(ModelError, match=r"hold_positions\['joint2'\] = 9.0 is outside the "
+                                         'joint limits'):
+        RobotModel(limited_arm.pin_model, joint_names=['joint1'], hold_positions={'joint2': 9.0})
+
+
+def test_builtin_arm_plans_beyond_pi(arm):
+    """
+    The built-in arm's joints are continuous (the paper's direct-drive arm has no position
+    limits): a straight tip line whose elbow-down solution takes joint1 beyond pi plans, and
+    its samples put the tip on the line.
+    """
+    p0, p1 = (1.6 * np.array([np.cos(a), np.sin(a)]) for a in (2.26, 2.86))
+    tip = p0 + np.linspace(0, 1, 9)[:, None] * (p1 - p0)
+    r2 = np.sum(tip ** 2, axis=1)
+    q2 = -np.arccos((r2 - 2.0) / 2.0)                 # elbow down, links of 1 m
+    q1 = np.unwrap(np.arctan2(tip[:, 1], tip[:, 0]) - np.arctan2(np.sin(q2), 1 + np.cos(q2)))
+    w = np.column_stack([q1, q2])
+    assert w[:, 0].max() > 3.22 > np.pi > w[:, 0].min()
+    r = Planner(arm).plan(['joint1', 'joint2'], w, 0.1, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    ends = np.array([arm.tip_position(q)[:2] for q in (r.trajectory.q[0], r.trajectory.q[-1])])
+    np.testing.assert_allclose(ends, [p0, p1], atol=1e-9)
+    assert r.trajectory.q[:, 0].max() > 3.22

@@ -34,11 +34,13 @@ starting guess does not reach its end: the costate dynamics are unstable, fastes
 the path's inertia is low, so a segment must be short there.
 """
 
+import warnings
+
 import numpy as np
 from scipy import sparse
 from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from . import kernel as K
 from .common import (PmpFailure, PmpSolution, PlanningTimeout, initial_costate, integrate,
@@ -380,7 +382,12 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25):
             return Z, J, out, merit
         if J is None or it > 0:
             J = prob.jacobian(Z, out, R, zscale)
-        step = spsolve(J, -R)
+        with warnings.catch_warnings():
+            warnings.simplefilter('error', MatrixRankWarning)
+            try:
+                step = spsolve(J, -R)
+            except MatrixRankWarning:
+                step = np.full(len(R), np.nan)
         if not np.all(np.isfinite(step)):
             raise PmpFailure(f'singular Newton system at iteration {it} (merit {merit:.2e})')
         norm0 = np.linalg.norm(R / rscale)

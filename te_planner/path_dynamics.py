@@ -62,6 +62,26 @@ class PathDynamics:
     def length(self):
         return float(self.s[-1])
 
+    def weighted(self, weights):
+        """
+        The path dynamics of torques scaled by sqrt(w): tau~ = W^(1/2) tau, W = diag(w).
+
+        |tau~|^2 = tau^T W tau, so the time-energy problem with energy weights W is the
+        unweighted one of these path dynamics; the torque limits scale with the torques,
+        which leaves every bound on sdd, and so every feasible motion, as it is. weights:
+        (n,) > 0.
+        """
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (self.n,) or not np.all(w > 0):
+            raise ValueError(f'weights must be {self.n} positive numbers, not {weights}')
+        r = np.sqrt(w)
+        n = self.n
+        scale = np.concatenate([r, r, r, np.ones(2 * n)])
+        return PathDynamics(s=self.s, q=self.q, dq=self.dq, ddq=self.ddq, m=self.m * r,
+                            b=self.b * r, g=self.g * r, tau_lo=self.tau_lo * r,
+                            tau_hi=self.tau_hi * r, v_max=self.v_max, coef=self.coef * scale,
+                            breaks=self.breaks)
+
     def reversed(self):
         """
         The path dynamics of the same path run backwards, sigma = L - s: m -> -m, q' -> -q'

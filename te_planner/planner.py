@@ -33,6 +33,14 @@ from .sampling import check_samples, sample_times, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
+# a zero energy weight is taken as this fraction of the largest (the weighted problem is
+# solved in torques scaled by sqrt(w), which a zero would take the torque limit from)
+WEIGHT_FLOOR = 1e-12
+# a time_factor plan: its motion time within this fraction of factor x the time-optimal
+# time, found within this many plans
+TIME_FACTOR_TOLERANCE = 5e-4
+TIME_FACTOR_ITERATIONS = 12
+SPAN = 4.0          # the longest step of the search in log eps^2
 # the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
 # waypoint closer than this to the one before it is dropped
 MIN_STEP = 1e-6
@@ -62,7 +70,11 @@ class PlannerSettings:
     max_waypoints: cap on the waypoints of one request; planning_timeout [s]
     (0: none, else it covers the whole request, sampling included); tolerance: relative
     tolerance for limits and end residuals; max_points: the most trajectory points one
-    answer may hold (checked before sampling);
+    answer may hold (checked before sampling); energy_weights: w_i >= 0 per joint of the
+    planner's model (None: all 1), the cost being t_f + eps^2 * integral(tau^T diag(w)
+    tau) dt (a weight of 0 counts as WEIGHT_FLOOR times the largest: that joint's energy
+    does not count, its torque limit still holds); time_factor: default of plan()'s
+    (0: not used);
     strict_checks: a failed check of the published samples
     (:func:`te_planner.sampling.check_samples`) fails the request as an internal
     error instead of being reported in the message.
@@ -77,6 +89,8 @@ class PlannerSettings:
     planning_timeout: float = 10.0
     tolerance: float = 1e-6
     max_points: int = 100000
+    energy_weights: tuple = None
+    time_factor: float = 0.0
     strict_checks: bool = STRICT_CHECKS
 
 
@@ -112,6 +126,22 @@ def _fmt(x):
     return f'{x:.6g}'
 
 
+def _time_factor(value, settings, method):
+    """The time factor of a request (0: none); PlanningError naming the field if bad."""
+    f = float(value)
+    if f < 0 and not math.isnan(f):
+        f = float(settings.time_factor)
+    if f == 0:
+        return 0.0
+    if not (math.isfinite(f) and f >= 1.0):
+        raise PlanningError(f'time_factor is {f}: it must be finite and >= 1 (1: time-optimal; '
+                            '0: not used, epsilon decides)')
+    if method == 'toppra':
+        raise PlanningError(f'time_factor {f:g} with method toppra: the time-optimal plan has '
+                            'no eps to choose (use method pmp or direct)')
+    return f
+
+
 class Planner:
     """
     Plans along waypoint paths for one robot.
@@ -127,17 +157,20 @@ class Planner:
 
     # ---------------------------------------------------------------- requests
     def plan(self, joint_names, waypoints, epsilon=-1.0, method='',
-             settings=PlannerSettings()):
+             settings=PlannerSettings(), time_factor=-1.0):
         """
         Plan one request.
 
         joint_names: names of the joints the waypoints list, in any order;
         waypoints: (K, len(joint_names)) positions; epsilon < 0 or method '' take the
-        settings' defaults.
+        settings' defaults; time_factor f >= 1: the time-energy optimum whose motion time
+        is f times the time-optimal time (its eps is found, and reported); 0: not used;
+        negative: the settings' default.
         """
         start = time.monotonic()
         try:
-            result = self._plan(joint_names, waypoints, epsilon, method, settings, start)
+            result = self._plan(joint_names, waypoints, epsilon, method, settings, start,
+                                time_factor)
         except (PlanningError, ModelError) as exc:
             result = PlanResult(success=False, message=str(exc))
         except SampleCheckError as exc:
@@ -199,6 +232,7 @@ class Planner:
                                         f'is {v}: positions must be finite')
             rows.append(w)
         model = self._model_for(names)
+        weights = self._weights(settings, model)
         order = [names.index(n) for n in model.joint_names]
         W = np.array(rows)[:, order]
         for k, w in enumerate(W):
@@ -225,11 +259,36 @@ class Planner:
                 f'the path is too short to plan: every waypoint of path.points is within '
                 f'{_fmt(np.linalg.norm(W[far] - W[0]))} of waypoint 0 (the farthest: waypoint '
                 f'{far}), below the shortest step {MIN_STEP:g} (joint-space distance, rad or m)')
-        return model, W[keep], eps, method, len(W) - len(keep), [int(k) for k in keep]
+        return (model, W[keep], eps, method, len(W) - len(keep), [int(k) for k in keep],
+                weights)
 
-    def _plan(self, joint_names, waypoints, epsilon, method, settings, start):
-        model, W, eps, method, dropped, kept = self._validate(joint_names, waypoints, epsilon,
-                                                              method, settings)
+    def _weights(self, settings, model):
+        """The energy weights of the request's joints (None: all 1); PlanningError if bad."""
+        w = settings.energy_weights
+        if w is None:
+            return None
+        w = np.asarray(w, dtype=float).ravel()
+        names = self.model.joint_names
+        if w.shape != (len(names),):
+            raise PlanningError(f'energy_weights has {w.size} entries; the model has '
+                                f'{len(names)} joints ({", ".join(names)})')
+        for name, v in zip(names, w):
+            if not (math.isfinite(v) and v >= 0):
+                raise PlanningError(f'energy_weights of joint {name!r} is {v}: a weight must '
+                                    'be finite and >= 0')
+        if not np.any(w > 0):
+            raise PlanningError('energy_weights are all 0: at least one must be positive')
+        sub = w[[names.index(n) for n in model.joint_names]]
+        if not np.any(sub > 0):
+            raise PlanningError('energy_weights are 0 for every joint of this request')
+        if np.all(sub == 1.0):
+            return None
+        return np.maximum(sub, WEIGHT_FLOOR * np.max(sub))
+
+    def _plan(self, joint_names, waypoints, epsilon, method, settings, start, time_factor):
+        model, W, eps, method, dropped, kept, weights = self._validate(
+            joint_names, waypoints, epsilon, method, settings)
+        factor = _time_factor(time_factor, settings, method)
         deadline = start + settings.planning_timeout if settings.planning_timeout > 0 else None
         path = JointPath(W)
         pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
@@ -240,23 +299,37 @@ class Planner:
         if topp is None:
             raise PlanningError('no motion along this path respects the torque and velocity '
                                 'limits (TOPP-RA: not controllable)')
-        diag = {'dropped_duplicate_waypoints': dropped, 'grid_intervals': len(pd.s) - 1}
+        # with energy weights the time-energy problem is solved in torques scaled by sqrt(w)
+        pd_e = pd if weights is None else pd.weighted(weights)
+        diag = {'dropped_duplicate_waypoints': dropped, 'grid_intervals': len(pd.s) - 1,
+                'energy_weights': None if weights is None else weights.tolist()}
         notes = []
         if dropped:
             notes.append(f'dropped {dropped} repeated waypoint(s) (each within {MIN_STEP:g} '
                          'of the waypoint before it)')
-        used = method
-        if eps ** 2 < np.finfo(float).tiny or method == 'toppra':
-            used, motion = 'toppra', topp
-            if method != 'toppra':
-                notes.append('eps = 0: time-optimal (TOPP-RA)' if eps == 0 else
-                             f'eps = {eps:g} gives eps^2 = {eps ** 2:g}, below the smallest '
-                             'normal double: planned as the time-optimal problem (TOPP-RA)')
-        elif method == 'pmp':
-            motion, used = self._pmp(model, path, pd, eps, topp, settings, deadline, diag, notes)
+
+        def solve(e):
+            """(motion, method used, its diagnostics, its notes) at eps = e."""
+            d, n = {}, []
+            if e ** 2 < np.finfo(float).tiny or method == 'toppra':
+                if method != 'toppra':
+                    n.append('eps = 0: time-optimal (TOPP-RA)' if e == 0 else
+                             f'eps = {e:g} gives eps^2 = {e ** 2:g}, below the smallest normal '
+                             'double: planned as the time-optimal problem (TOPP-RA)')
+                return topp, 'toppra', d, n
+            if method == 'pmp':
+                motion, used = self._pmp(model, path, pd_e, e, topp, settings, deadline, d, n)
+                return motion, used, d, n
+            return self._direct(pd_e, e, d, deadline, settings), 'direct', d, n
+
+        if factor:
+            eps, (motion, used, d, n) = self._for_time(solve, factor, topp, pd_e, notes,
+                                                       epsilon >= 0, diag)
         else:
-            motion = self._direct(pd, eps, diag, deadline, settings)
-        energy = motion.energy(pd)
+            motion, used, d, n = solve(eps)
+        diag.update(d)
+        notes += n
+        energy = motion.energy(pd_e)
         eps_used = 0.0 if used == 'toppra' else eps
         points = len(sample_times(motion.duration, settings.sample_period))
         if points > settings.max_points:
@@ -267,7 +340,7 @@ class Planner:
                 'max_trajectory_points (or lower epsilon for a faster motion)')
         traj = sample_trajectory(model, path, motion, settings.sample_period)
         check = check_samples(path, motion, traj, eps_used ** 2, motion.duration +
-                              eps_used ** 2 * energy)
+                              eps_used ** 2 * energy, weights)
         diag['sample_check'] = check
         if not check.ok:
             if settings.strict_checks:
@@ -302,6 +375,69 @@ class Planner:
                           time_optimal_time=topp.duration, joint_names=list(model.joint_names),
                           trajectory=traj, motion=motion, time_optimal_motion=topp, path=path,
                           path_dynamics=pd, diagnostics=diag)
+
+    # ----------------------------------------------------------- time factor
+    @staticmethod
+    def _for_time(solve, factor, topp, pd, notes, eps_given, diag):
+        """
+        eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
+        solve(eps).
+
+        t_f(eps) increases with eps. The search runs on y = log(t_f / t_opt - 1), the log of
+        the excess time, against x = log eps^2, near straight at both ends (a power of eps
+        near the time optimum, eps^(1/2) far from it): secant steps (at most SPAN in x),
+        regula falsi once the target is bracketed. It starts from the free motion's
+        t_f = (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the path's mean |m|,
+        over its length L) with a slope of 1 (as measured on the built-in arm). With
+        gravity, t_f(eps) is
+        bounded (holding the arm costs energy too): a factor beyond the least-energy motion
+        is refused.
+        """
+        t_opt = topp.duration
+        target = factor * t_opt
+        if eps_given:
+            notes.append(f'time_factor {factor:g} given: the epsilon of the request is not '
+                         'used')
+        if factor == 1.0:
+            notes.append('time_factor 1: the time-optimal plan')
+            return 0.0, solve(0.0)
+        goal = math.log(factor - 1.0)
+        mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
+        x = math.log(target ** 4 / (36.0 * mbar ** 2 * pd.length ** 2))
+        pts, lo, hi = [], None, None
+        for it in range(TIME_FACTOR_ITERATIONS):
+            e = math.exp(0.5 * x)
+            res = solve(e)
+            t_f = res[0].duration
+            if abs(t_f / target - 1) <= TIME_FACTOR_TOLERANCE:
+                diag['time_factor_solves'] = it + 1
+                notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
+                             f'{t_f / t_opt:.5f} x time-optimal ({it + 1} plans)')
+                return e, res
+            y = math.log(max(t_f / t_opt - 1.0, 1e-12)) - goal
+            pts.append((x, y))
+            if y < 0 and (lo is None or x > lo[0]):
+                lo = (x, y)
+            if y > 0 and (hi is None or x < hi[0]):
+                hi = (x, y)
+            if lo is not None and hi is not None:
+                x = lo[0] - lo[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])   # regula falsi
+                if len(pts) >= 2 and pts[-2][1] * y > 0:               # Illinois: no stall
+                    x = 0.5 * (x + (lo[0] if y > 0 else hi[0]))
+                continue
+            slope = 1.0
+            if len(pts) >= 2 and pts[-1][0] != pts[-2][0]:
+                slope = (pts[-1][1] - pts[-2][1]) / (pts[-1][0] - pts[-2][0])
+            if y < 0 and len(pts) >= 3 and slope < 0.01:
+                raise PlanningError(
+                    f'time_factor {factor:g} is beyond the slowest optimum of this path: '
+                    f'with gravity, holding the arm costs energy too, and at eps = {e:.3g} the '
+                    f'motion takes {t_f / t_opt:.4g} x time-optimal, barely more than at '
+                    'smaller eps (ask for a smaller time_factor)')
+            x = x - float(np.clip(y / max(slope, 0.1), -SPAN, SPAN))
+        raise PlanningError(f'time_factor {factor:g}: no eps found within '
+                            f'{TIME_FACTOR_ITERATIONS} plans (the last took '
+                            f'{pts[-1][1]:+.3g} in log excess time from the target)')
 
     # ---------------------------------------------------------------- methods
     def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):

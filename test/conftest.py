@@ -57,20 +57,23 @@ def one_joint_optimum(inertia, eps2, distance=1.0):
     return t_f, t_f + 12.0 * eps2 * inertia ** 2 * distance ** 2 / t_f ** 3
 
 
-def direct_cost(model, path, eps2, n):
+def direct_cost(model, path, eps2, n, weights=None):
+    """The direct method's cost on about n grid intervals (energy weights: diag(weights))."""
     pd = compute_path_dynamics(model, path, path.grid(n))
+    if weights is not None:
+        pd = pd.weighted(weights)
     motion = solve_direct(pd, eps2 ** 0.5)
     return motion.duration + eps2 * motion.energy(pd)
 
 
-def direct_converged(model, waypoints, eps2, grids=(200, 400, 800)):
+def direct_converged(model, waypoints, eps2, grids=(200, 400, 800), weights=None):
     """
     Direct costs on refined grids and their Richardson limit with the observed order.
 
     Returns (costs, limit, order).
     """
     path = JointPath(waypoints)
-    J = np.array([direct_cost(model, path, eps2, n) for n in grids])
+    J = np.array([direct_cost(model, path, eps2, n, weights) for n in grids])
     d1, d2 = J[0] - J[1], J[1] - J[2]
     # from above (torque limits only) or from below (velocity limits, held at the grid
     # nodes only): the observed order either way

@@ -8,6 +8,8 @@ The PMP shooting solution checked against independent computations.
 - inverse dynamics of the returned samples, and the Hamiltonian along the solution.
 """
 
+import math
+
 import numpy as np
 import pytest
 
@@ -146,3 +148,36 @@ def test_multiple_shooting_and_continuation_agree_with_single_shooting(arm, eps2
     J = [s.duration + eps2 * s.energy for s in (one, multi, cont)]
     assert abs(J[1] / J[0] - 1) < 1e-7 and abs(J[2] / J[0] - 1) < 1e-7, J
     assert len(cont.continuation) >= 2 and multi.max_abs_H < 1e-4
+
+
+@pytest.mark.parametrize('name, weights, eps2', [('bend', (1.0, 4.0), 0.005),
+                                                 ('s_curve', (0.25, 1.0), 0.001),
+                                                 ('bend', (1.0, 0.0), 0.01)])
+def test_energy_weights_against_direct(planner, arm, name, weights, eps2):
+    """
+    J = t_f + eps^2 * integral(tau^T W tau) dt: pmp at the converged direct optimum of the
+    same weighted cost, and the reported energy is the weighted one of the samples.
+    """
+    settings = PlannerSettings(energy_weights=weights, sample_period=0.001)
+    r = planner.plan(NAMES, ARM_PATHS[name], eps2 ** 0.5, 'pmp', settings)
+    assert r.success and r.method == 'pmp', r.message
+    w = np.maximum(np.array(weights), 1e-12 * max(weights))
+    costs, limit, order = direct_converged(arm, ARM_PATHS[name], eps2, weights=w)
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
+    tr = r.trajectory
+    E_w = np.trapezoid(np.sum(w * tr.tau ** 2, axis=1), tr.t)
+    E_1 = np.trapezoid(np.sum(tr.tau ** 2, axis=1), tr.t)
+    assert abs(E_w / r.energy - 1) < 1e-4 and abs(E_1 / r.energy - 1) > 1e-2
+    # a different optimum from the unweighted one
+    plain = planner.plan(NAMES, ARM_PATHS[name], eps2 ** 0.5, 'pmp')
+    assert abs(plain.motion_time / r.motion_time - 1) > 1e-3
+
+
+def test_energy_weights_are_validated(planner):
+    for weights, text in [((1.0,), 'energy_weights has 1 entries; the model has 2 joints'),
+                          ((1.0, -1.0), "energy_weights of joint 'joint2' is -1.0"),
+                          ((1.0, math.nan), "energy_weights of joint 'joint2' is nan"),
+                          ((0.0, 0.0), 'energy_weights are all 0')]:
+        r = planner.plan(NAMES, ARM_PATHS['bend'], 0.1, 'pmp',
+                         PlannerSettings(energy_weights=weights))
+        assert not r.success and text in r.message, r.message

@@ -126,6 +126,19 @@ def _fmt(x):
     return f'{x:.6g}'
 
 
+class _Stages:
+    """Wall time [s] of the stages of one plan, for the diagnostics."""
+
+    def __init__(self):
+        self.times = {}
+        self._last = time.perf_counter()
+
+    def mark(self, stage):
+        now = time.perf_counter()
+        self.times[stage] = self.times.get(stage, 0.0) + now - self._last
+        self._last = now
+
+
 def _time_factor(value, settings, method):
     """The time factor of a request (0: none); PlanningError naming the field if bad."""
     f = float(value)
@@ -290,11 +303,14 @@ class Planner:
             joint_names, waypoints, epsilon, method, settings)
         factor = _time_factor(time_factor, settings, method)
         deadline = start + settings.planning_timeout if settings.planning_timeout > 0 else None
+        clock = _Stages()
         path = JointPath(W)
         pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
+        clock.mark('path dynamics')
         _check_deadline(deadline, settings, 'the path dynamics')
         self._check_feasible(model, path, pd, kept)
         topp = solve_time_optimal(path, pd)
+        clock.mark('toppra')
         _check_deadline(deadline, settings, 'the time-optimal baseline')
         if topp is None:
             raise PlanningError('no motion along this path respects the torque and velocity '
@@ -329,6 +345,10 @@ class Planner:
             motion, used, d, n = solve(eps)
         diag.update(d)
         notes += n
+        clock.mark(used if used != 'toppra' else 'toppra')
+        if 'seed_time' in diag:   # the seed of multiple shooting is part of pmp's time
+            clock.times['seed'] = diag.pop('seed_time')
+            clock.times['pmp'] -= clock.times['seed']
         energy = motion.energy(pd_e)
         eps_used = 0.0 if used == 'toppra' else eps
         points = len(sample_times(motion.duration, settings.sample_period))
@@ -347,6 +367,8 @@ class Planner:
                 raise SampleCheckError(check.describe(model.joint_names))
             notes.append('WARNING, the published samples fail their check: '
                          + check.describe(model.joint_names))
+        clock.mark('sampling and its check')
+        diag['stage_times'] = clock.times
         _check_deadline(deadline, settings, 'sampling the trajectory')
         diag['max_torque_ratio'] = float(np.max(np.abs(traj.tau) / model.torque_limits))
         diag['max_velocity_ratio'] = float(np.max(np.abs(traj.qd) / model.velocity_limits))
@@ -461,9 +483,11 @@ class Planner:
                                 'before the PMP shooting converged') from None
         except pmp.PmpFailure as exc:
             notes.append(f'pmp failed ({exc}); answered by direct')
+            diag['seed_time'] = problem.seed_time
             return self._direct(pd, eps, diag, deadline, settings), 'direct'
         if sol.failed:
             notes.append('before it: ' + '; '.join(sol.failed))
+        diag['seed_time'] = problem.seed_time
         diag.update(shooting=sol.method, shooting_residual=sol.residual,
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)

@@ -8,6 +8,7 @@ skipping the rungs that do not apply, and keeps the reasons of those that failed
 the message.
 """
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,7 @@ class Problem:
     n_steps: int = 2000
     deadline: float = None
     tol: float = 1e-6
+    seed_time: float = 0.0      # [s] spent on the seed
     _seed: dict = field(default_factory=dict)
 
     def seed(self):
@@ -45,11 +47,14 @@ class Problem:
         waypoints) and its velocity arcs; computed once."""
         if not self._seed:
             from ..direct import DirectFailure, solve_direct
+            start = time.perf_counter()
             try:
                 guess = solve_direct(self.pd, self.eps2 ** 0.5, self.deadline,
                                      nodes=seed_nodes(self.pd, SEED_INTERVALS))
             except DirectFailure as exc:
                 raise PmpFailure(f'the seed: {exc}') from None
+            finally:
+                self.seed_time += time.perf_counter() - start
             self._seed.update(guess=guess, arcs=seed_arcs(self.pd, guess))
         return self._seed['guess'], self._seed['arcs']
 

@@ -34,3 +34,11 @@ te_planner:
     planning_timeout: 10.0
     # Most waypoints accepted in one request.
     max_waypoints: 1000
+    # Most points of one answer: a longer motion at sample_period is refused before it is
+    # sampled (the message gives the motion time and what to change).
+    max_trajectory_points: 100000
+    # Weights of each model joint in the energy, J = t_f + eps^2 integral(tau^T diag(w) tau) dt.
+    # energy_weights: [1.0, 1.0]
+    # For topic plans: f >= 1 plans the optimum taking f x the time-optimal time (its eps is
+    # found); 0: epsilon decides.
+    time_factor: 0.0

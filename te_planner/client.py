@@ -50,12 +50,14 @@ class PlanClient:
             self.close()
             raise TimeoutError(f'service /{node_name}/plan did not appear within {wait} s')
 
-    def plan(self, joint_names, waypoints, epsilon=-1.0, method='', timeout=120.0):
+    def plan(self, joint_names, waypoints, epsilon=-1.0, method='', timeout=120.0,
+             time_factor=0.0):
         """Send one request; returns the response (raises TimeoutError if none came)."""
         req = PlanTrajectory.Request()
         req.path = path_msg(joint_names, waypoints)
         req.epsilon = float(epsilon)
         req.method = method
+        req.time_factor = float(time_factor)
         return self.call(req, timeout)
 
     def call(self, request, timeout=120.0):

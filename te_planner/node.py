@@ -18,6 +18,7 @@ trajectory.
 """
 
 import math
+import signal
 import sys
 import threading
 
@@ -37,7 +38,7 @@ from te_planner_interfaces.msg import PlanResult as PlanResultMsg
 from te_planner_interfaces.srv import PlanTrajectory
 
 from .model import ModelError, RobotModel
-from .planner import METHODS, Planner, PlannerSettings
+from .planner import METHODS, Planner, PlannerSettings, PlanningError, check_energy_weights
 from .pmp import warm_up
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -71,14 +72,24 @@ PARAMETERS = {
                     None, False),
     'planning_timeout': (10.0, 'Time budget [s] of one plan; 0: none.', (0.0, 3600.0), False),
     'max_waypoints': (1000, 'Most waypoints accepted in one request.', (2, 100000), False),
+    'max_trajectory_points': (100000, 'Most points of one answer: a longer motion at '
+                              'sample_period is refused before it is sampled.', (2, 10000000),
+                              False),
+    'energy_weights': (None, 'Weights w_i >= 0 of each model joint in the energy: J = t_f + '
+                       'eps^2 * integral(tau^T diag(w) tau) dt. Unset: all 1 (the paper\'s '
+                       'cost).', None, False),
+    'time_factor': (0.0, 'For topic plans: f >= 1 plans the time-energy optimum whose motion '
+                    'time is f x the time-optimal time (its eps is found); 0: epsilon '
+                    'decides.', (0.0, 1000.0), False),
 }
 MODEL_PARAMETERS = ('gravity', 'torque_limits', 'velocity_limits', 'hold_positions')
+ARRAY_PARAMETERS = ('torque_limits', 'velocity_limits', 'hold_positions', 'energy_weights')
 _ARRAY = ParameterType.PARAMETER_DOUBLE_ARRAY
 
 
 def _descriptor(name, default, text, rng, read_only):
     d = ParameterDescriptor(name=name, description=text, read_only=read_only)
-    if name in ('torque_limits', 'velocity_limits', 'hold_positions'):
+    if name in ARRAY_PARAMETERS:
         d.type = _ARRAY
     elif name == 'gravity':
         d.type = ParameterType.PARAMETER_BOOL
@@ -170,6 +181,9 @@ class TePlannerNode(Node):
         if problem:
             raise ModelError(problem)
         self._planner = Planner(build_model(values))
+        problem = self._check_weights(values, self._planner.model)
+        if problem:
+            raise ModelError(problem)
         self._values = values
         warm_up()  # load the compiled integrator now, not in the first request
         self._lock = threading.Lock()         # guards _values and _planner swaps
@@ -210,10 +224,23 @@ class TePlannerNode(Node):
     def _check_settings(values):
         if values['method'] not in METHODS:
             return f'method {values["method"]!r} is unknown: use one of {", ".join(METHODS)}'
-        for name in ('torque_limits', 'velocity_limits', 'hold_positions'):
+        for name in ARRAY_PARAMETERS:
             v = values[name]
             if v is not None and not all(math.isfinite(x) for x in v):
                 return f'{name} has a non-finite entry: {list(v)}'
+        f = values['time_factor']
+        if f != 0 and f < 1:
+            return f'time_factor is {f}: it must be >= 1 (1: time-optimal) or 0 (not used)'
+        return ''
+
+    @staticmethod
+    def _check_weights(values, model):
+        if values['energy_weights'] is None:
+            return ''
+        try:
+            check_energy_weights(values['energy_weights'], model.joint_names)
+        except PlanningError as exc:
+            return str(exc)
         return ''
 
     def _on_set(self, params):
@@ -225,11 +252,15 @@ class TePlannerNode(Node):
         problem = self._check_settings(values)
         if problem:
             return SetParametersResult(successful=False, reason=problem)
+        model = self._planner.model
         if any(p.name in MODEL_PARAMETERS for p in params):
             try:
-                values['_model'] = build_model(values)
+                values['_model'] = model = build_model(values)
             except ModelError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
+        problem = self._check_weights(values, model)
+        if problem:
+            return SetParametersResult(successful=False, reason=problem)
         self._staged = values
         return SetParametersResult(successful=True)
 
@@ -253,14 +284,19 @@ class TePlannerNode(Node):
                                 pmp_steps=int(v['pmp_steps']),
                                 sample_period=float(v['sample_period']),
                                 max_waypoints=int(v['max_waypoints']),
-                                planning_timeout=float(v['planning_timeout']))
+                                planning_timeout=float(v['planning_timeout']),
+                                max_points=int(v['max_trajectory_points']),
+                                energy_weights=(None if v['energy_weights'] is None
+                                                else tuple(v['energy_weights'])),
+                                time_factor=float(v['time_factor']))
             return s, self._planner, bool(v['fill_effort'])
 
     # ---------------------------------------------------------------- planning
-    def _plan(self, joint_names, waypoints, epsilon, method):
+    def _plan(self, joint_names, waypoints, epsilon, method, time_factor=-1.0):
         settings, planner, fill_effort = self.settings()
         with self._plan_lock:
-            result = planner.plan(joint_names, waypoints, epsilon, method, settings)
+            result = planner.plan(joint_names, waypoints, epsilon, method, settings,
+                                  time_factor)
         text = f'in {result.planning_time:.3f} s: {result.message}'
         if result.success:
             self.get_logger().info(f'plan ok {text}')
@@ -271,7 +307,8 @@ class TePlannerNode(Node):
     def _on_plan(self, request, response):
         try:
             names, points = waypoints_from_msg(request.path)
-            result, _ = self._plan(names, points, request.epsilon, request.method)
+            result, _ = self._plan(names, points, request.epsilon, request.method,
+                                   request.time_factor)
             return _fill(response, result, fill_effort=True)
         except Exception as exc:  # never let a request take the node down
             self.get_logger().error(f'internal error while planning: {exc!r}')
@@ -302,6 +339,9 @@ class TePlannerNode(Node):
                 result, fill_effort = self._plan(names, points, -1.0, '')
                 out = _fill(PlanResultMsg(), result, fill_effort)
                 out.header.stamp = self.get_clock().now().to_msg()
+                with self._wake:
+                    if self._stop:         # shutting down: the publishers are going away
+                        return
                 if result.success:
                     self._traj_pub.publish(out.trajectory)
                 self._result_pub.publish(out)
@@ -317,6 +357,13 @@ class TePlannerNode(Node):
 
 
 def main(args=None):
+    # SIGTERM (what a process manager sends) must stop the node as surely as SIGINT (issue
+    # #13). rclpy's signal thread wakes the executor (its signal guard condition) before it
+    # shuts the context down: an executor that wakes first sees a valid context and waits
+    # again, with nothing left to wake it. rclpy chains its handler to the one installed
+    # before rclpy.init, so with Python's SIGINT handler on SIGTERM too, the woken main
+    # thread raises KeyboardInterrupt, whatever the context's state: the path of SIGINT.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     rclpy.init(args=args)
     node = None
     try:
@@ -333,6 +380,9 @@ def main(args=None):
         rclpy.try_shutdown()
         return 2
     finally:
+        # first let rclpy's signal thread finish (this joins it): it must not trigger guard
+        # conditions or shut the context down while they are torn down
+        rclpy.uninstall_signal_handlers()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -29,7 +29,7 @@ from .model import ModelError
 from .path import JointPath
 from .path_dynamics import compute_path_dynamics
 from . import pmp
-from .sampling import check_samples, sample_times, sample_trajectory
+from .sampling import check_samples, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
@@ -42,8 +42,13 @@ TIME_FACTOR_TOLERANCE = 5e-4
 TIME_FACTOR_ITERATIONS = 12
 SPAN = 4.0          # the longest step of the search in log eps^2
 # the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
-# waypoint closer than this to the one before it is dropped
+# waypoint closer than this to the one before it is dropped; and the largest position
+# (|q| [rad or m]: a million radians is 160,000 turns of a continuous joint), so that the
+# path's length keeps steps of MIN_STEP apart in double precision
 MIN_STEP = 1e-6
+MAX_POSITION = 1e6
+# a sampled motion beyond a limit by more than this fraction is reported in the message
+GRID_LIMIT_SLACK = 1e-3
 
 
 class PlanningError(ValueError):
@@ -124,6 +129,21 @@ def _check_deadline(deadline, settings, stage):
 
 def _fmt(x):
     return f'{x:.6g}'
+
+
+def check_energy_weights(weights, joint_names):
+    """weights as an array, one per joint of joint_names; PlanningError naming the bad one."""
+    w = np.asarray(weights, dtype=float).ravel()
+    if w.shape != (len(joint_names),):
+        raise PlanningError(f'energy_weights has {w.size} entries; the model has '
+                            f'{len(joint_names)} joints ({", ".join(joint_names)})')
+    for name, v in zip(joint_names, w):
+        if not (math.isfinite(v) and v >= 0):
+            raise PlanningError(f'energy_weights of joint {name!r} is {v}: a weight must be '
+                                'finite and >= 0')
+    if not np.any(w > 0):
+        raise PlanningError('energy_weights are all 0: at least one must be positive')
+    return w
 
 
 class _Stages:
@@ -243,6 +263,10 @@ class Planner:
                 if not math.isfinite(v):
                     raise PlanningError(f'path.points[{k}].positions[{i}] (joint {names[i]!r}) '
                                         f'is {v}: positions must be finite')
+                if abs(v) > MAX_POSITION:
+                    raise PlanningError(f'path.points[{k}].positions[{i}] (joint {names[i]!r}) '
+                                        f'is {_fmt(v)}: positions must be within '
+                                        f'+-{MAX_POSITION:g} (rad or m)')
             rows.append(w)
         model = self._model_for(names)
         weights = self._weights(settings, model)
@@ -263,6 +287,8 @@ class Planner:
         for k in range(1, len(W)):
             if np.linalg.norm(W[k] - W[keep[-1]]) >= MIN_STEP:
                 keep.append(k)
+            elif k == len(W) - 1 and len(keep) > 1:
+                keep[-1] = k            # the path ends on the last waypoint, as asked
         if len(keep) < 2:
             if np.all(W == W[0]):
                 raise PlanningError('all waypoints in path.points are equal: there is no '
@@ -280,17 +306,8 @@ class Planner:
         w = settings.energy_weights
         if w is None:
             return None
-        w = np.asarray(w, dtype=float).ravel()
+        w = check_energy_weights(w, self.model.joint_names)
         names = self.model.joint_names
-        if w.shape != (len(names),):
-            raise PlanningError(f'energy_weights has {w.size} entries; the model has '
-                                f'{len(names)} joints ({", ".join(names)})')
-        for name, v in zip(names, w):
-            if not (math.isfinite(v) and v >= 0):
-                raise PlanningError(f'energy_weights of joint {name!r} is {v}: a weight must '
-                                    'be finite and >= 0')
-        if not np.any(w > 0):
-            raise PlanningError('energy_weights are all 0: at least one must be positive')
         sub = w[[names.index(n) for n in model.joint_names]]
         if not np.any(sub > 0):
             raise PlanningError('energy_weights are 0 for every joint of this request')
@@ -345,22 +362,22 @@ class Planner:
             motion, used, d, n = solve(eps)
         diag.update(d)
         notes += n
-        clock.mark(used if used != 'toppra' else 'toppra')
-        if 'seed_time' in diag:   # the seed of multiple shooting is part of pmp's time
+        clock.mark(used)
+        if 'seed_time' in diag:   # the seed of multiple shooting, part of that stage's time
             clock.times['seed'] = diag.pop('seed_time')
-            clock.times['pmp'] -= clock.times['seed']
+            clock.times[used] -= clock.times['seed']
         energy = motion.energy(pd_e)
         eps_used = 0.0 if used == 'toppra' else eps
-        points = len(sample_times(motion.duration, settings.sample_period))
+        points = motion.duration / settings.sample_period + 2     # at most, before sampling
         if points > settings.max_points:
             raise PlanningError(
                 f'the motion takes {_fmt(motion.duration)} s: at sample_period '
-                f'{_fmt(settings.sample_period)} s that is {points} trajectory points, more '
+                f'{_fmt(settings.sample_period)} s that is {points:.0f} trajectory points, more '
                 f'than max_trajectory_points ({settings.max_points}); raise sample_period or '
                 'max_trajectory_points (or lower epsilon for a faster motion)')
         traj = sample_trajectory(model, path, motion, settings.sample_period)
         check = check_samples(path, motion, traj, eps_used ** 2, motion.duration +
-                              eps_used ** 2 * energy, weights)
+                              eps_used ** 2 * energy, weights, model)
         diag['sample_check'] = check
         if not check.ok:
             if settings.strict_checks:
@@ -372,6 +389,18 @@ class Planner:
         _check_deadline(deadline, settings, 'sampling the trajectory')
         diag['max_torque_ratio'] = float(np.max(np.abs(traj.tau) / model.torque_limits))
         diag['max_velocity_ratio'] = float(np.max(np.abs(traj.qd) / model.velocity_limits))
+        for kind, ratio, limits in (('torque', np.abs(traj.tau) / model.torque_limits,
+                                     model.torque_limits),
+                                    ('velocity', np.abs(traj.qd) / model.velocity_limits,
+                                     model.velocity_limits)):
+            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            if ratio[k, j] > 1.0 + GRID_LIMIT_SLACK:
+                # TOPP-RA and direct hold the limits at their grid points: between them the
+                # torque (nonlinear in s) and the speed can pass a limit
+                notes.append(f'WARNING: at t = {traj.t[k]:.4g} s joint '
+                             f'{model.joint_names[j]!r} is {100 * (ratio[k, j] - 1):.2g} % beyond '
+                             f'its {kind} limit {_fmt(limits[j])} ({used} holds the limits at '
+                             f'its grid points; raise grid_points)')
         t_f = motion.duration
         diag['gap_to_time_optimal'] = gap = t_f / topp.duration - 1.0
         if gap >= 0 or used == 'toppra':

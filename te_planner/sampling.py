@@ -117,6 +117,7 @@ def sample_trajectory(model, path, motion, period):
 # relative error of the reported one (plus the quadrature's own error estimate)
 ACCELERATION_TOLERANCE = 1e-3
 COST_TOLERANCE = 2e-5
+RESOLVED = 1e-3      # the largest quadrature bound of a cost check from the samples as sent
 
 
 @dataclass
@@ -128,7 +129,8 @@ class SampleCheck:
     cost: t_f + eps^2 * trapezoid(tau^T W tau) over the samples [s]; cost_error: its
     relative difference to the reported cost; cost_tolerance: the bound on that
     difference; acceleration_error: the largest |qdd - d(qd)/dt| over the samples,
-    relative to that joint's largest |qdd|; at: (t [s], joint index) where it is.
+    relative to that joint's largest |qdd|; at: (t [s], joint index) where it is;
+    cost_period: the sample period [s] the cost was computed at.
     """
 
     cost: float
@@ -136,6 +138,7 @@ class SampleCheck:
     cost_tolerance: float
     acceleration_error: float
     at: tuple
+    cost_period: float = 0.0
 
     @property
     def ok(self):
@@ -151,28 +154,32 @@ class SampleCheck:
                 f'{joint_names[j]!r})')
 
 
-def check_samples(path, motion, traj, eps2, cost, weights=None):
+def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
     """
     Check that ``traj`` (sampled from ``motion`` along ``path``) is that motion, with the
     reported ``cost`` = t_f + eps^2 * E.
 
     - Accelerations: each sample's qdd against the time derivative of the motion's joint
-      velocity q'(s) sd at that instant, by differences over delta = 1e-6 t_f before and
+      velocity q'(s) sd at that instant, by differences over delta = 1e-7 t_f before and
       after it (central, or one-sided where the motion's acceleration jumps: the
       closest of the three counts, so a grid motion's switch between two samples is no
       error, but a sample with a wrong control law is).
     - Cost: t_f + eps^2 * the trapezoidal rule of tau^T W tau over the samples (tau: the
       samples' efforts, inverse dynamics of q, qd, qdd), within COST_TOLERANCE of the
       reported cost plus three times the rule's own error bound (_trapezoid_error), so
-      that a coarse sample period is not taken for an error. This checks the reported
-      time and energy; a single wrong sample is the acceleration check's to find.
+      that a coarse sample period is not taken for an error. Where that bound exceeds
+      RESOLVED (the samples do not resolve the torques: a few samples of a short motion),
+      the same motion is sampled 8 times finer until it does (its samples at the
+      published period are among those; model: the RobotModel, needed for that). This
+      checks the reported time and energy; a single wrong sample is the acceleration
+      check's to find.
 
     weights: the energy weights W (n,), default 1. Returns a :class:`SampleCheck`.
     """
     t = traj.t
     n = traj.q.shape[1]
     w = np.ones(n) if weights is None else np.asarray(weights, float)
-    delta = 1e-6 * max(motion.duration, 1e-6)
+    delta = 1e-7 * max(motion.duration, 1e-6)
     qd_of = {}
     for side, sign in (('-', -1.0), ('+', 1.0)):
         ts = t + sign * delta
@@ -188,14 +195,24 @@ def check_samples(path, motion, traj, eps2, cost, weights=None):
     scale = np.maximum(scale, 1e-6 * max(float(np.max(scale)), 1e-300))
     rel = dev / scale
     k, j = np.unravel_index(int(np.argmax(rel)), rel.shape)
-    f = np.sum(w * traj.tau ** 2, axis=1)
-    E = float(np.trapezoid(f, t))
-    J = float(t[-1] + eps2 * E)
     scale_J = max(abs(cost), 1e-300)
-    quadrature = 3.0 * eps2 * _trapezoid_error(f, t) / scale_J
+    period = float(np.max(np.diff(t))) if len(t) > 1 else motion.duration
+    samples = traj
+    while True:
+        f = np.sum(w * samples.tau ** 2, axis=1)
+        J = float(samples.t[-1] + eps2 * np.trapezoid(f, samples.t))
+        quadrature = 3.0 * eps2 * _trapezoid_error(f, samples.t) / scale_J
+        # samples too sparse to resolve the torques: the cost from the same motion sampled
+        # finer (its samples at the published period are among those)
+        if (quadrature <= RESOLVED or model is None or period <= 1e-4
+                or motion.duration / period > 1e5):
+            break
+        period /= 8.0
+        samples = sample_trajectory(model, path, motion, period)
     return SampleCheck(cost=J, cost_error=abs(J - cost) / scale_J,
                        cost_tolerance=COST_TOLERANCE + quadrature,
-                       acceleration_error=float(rel[k, j]), at=(float(t[k]), int(j)))
+                       acceleration_error=float(rel[k, j]), at=(float(t[k]), int(j)),
+                       cost_period=period)
 
 
 def _trapezoid_error(f, t):

@@ -190,6 +190,48 @@ def test_runtime_parameters_are_validated(client):
                     ParameterType.PARAMETER_DOUBLE_ARRAY).successful
 
 
+def test_time_factor_through_the_service(client):
+    """A time factor gives the optimum of f x the time-optimal time, and its eps that plan."""
+    w = ARM_PATHS['s_curve']
+    r = client.plan(['joint1', 'joint2'], w, 0.3, 'pmp', time_factor=1.15)
+    assert r.success and r.method == 'pmp', r.message
+    assert abs(r.motion_time / r.time_optimal_time / 1.15 - 1) < 1e-3
+    assert 'time_factor 1.15' in r.message and 'epsilon of the request is not used' in \
+        r.message
+    again = client.plan(['joint1', 'joint2'], w, r.epsilon, 'pmp')
+    assert again.motion_time == pytest.approx(r.motion_time, rel=1e-9)
+    check_contract(r.trajectory, w)
+    for f, text in [(0.5, 'time_factor is 0.5: it must be finite and >= 1'),
+                    (math.nan, 'time_factor is nan'), (math.inf, 'time_factor is inf')]:
+        bad = client.plan(['joint1', 'joint2'], w, -1.0, 'pmp', time_factor=f)
+        assert not bad.success and text in bad.message, bad.message
+
+
+def test_energy_weights_and_point_budget_parameters(client):
+    bad = _set(client, 'energy_weights', [1.0], ParameterType.PARAMETER_DOUBLE_ARRAY)
+    assert not bad.successful and 'energy_weights has 1 entries; the model has 2' in bad.reason
+    bad = _set(client, 'energy_weights', [1.0, -2.0], ParameterType.PARAMETER_DOUBLE_ARRAY)
+    assert not bad.successful and "energy_weights of joint 'joint2' is -2.0" in bad.reason
+    plain = client.plan(['joint1', 'joint2'], ARM_PATHS['bend'], 0.1, 'pmp')
+    assert _set(client, 'energy_weights', [1.0, 4.0],
+                ParameterType.PARAMETER_DOUBLE_ARRAY).successful
+    try:
+        weighted = client.plan(['joint1', 'joint2'], ARM_PATHS['bend'], 0.1, 'pmp')
+        assert weighted.success and weighted.motion_time > plain.motion_time * 1.01
+    finally:
+        assert _set(client, 'energy_weights', [1.0, 1.0],
+                    ParameterType.PARAMETER_DOUBLE_ARRAY).successful
+    assert _set(client, 'max_trajectory_points', 50,
+                ParameterType.PARAMETER_INTEGER).successful
+    try:
+        r = client.plan(['joint1', 'joint2'], ARM_PATHS['bend'], 0.1, 'pmp')
+        assert not r.success and 'trajectory points, more than max_trajectory_points (50)' in \
+            r.message and 'raise sample_period or max_trajectory_points' in r.message
+    finally:
+        assert _set(client, 'max_trajectory_points', 100000,
+                    ParameterType.PARAMETER_INTEGER).successful
+
+
 def _run_node(args, timeout=60):
     env = os.environ.copy()
     return subprocess.run([sys.executable, '-m', 'te_planner', '--ros-args', *args],

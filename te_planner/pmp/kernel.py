@@ -29,7 +29,8 @@ te_planner.pmp strings such arcs together (tangential entries, a costate
 jump at each entry).
 
 Everything here is called from the other modules of te_planner.pmp; nothing here
-allocates per step.
+allocates per step. Division follows numpy (error_model='numpy': inf or nan, no
+exception): every caller checks its results for finite values.
 """
 
 import numpy as np
@@ -66,7 +67,7 @@ BAD_START = 4      # the optimal control at rest does not move forward
 VEL_CROSSED = 5    # crossed a joint velocity limit (vst mode 1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def locate(grid, s, k, kmax):
     """Interval index of s on grid (at most kmax), searching from the hint k."""
     last = min(grid.shape[0] - 2, kmax)
@@ -81,7 +82,7 @@ def locate(grid, s, k, kmax):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def velocity_margin(grid, coef, vst, s, sd, k):
     """max_i sd |dq_i(s)| / v_i - 1 (> 0: above a velocity limit)."""
     n = coef.shape[2] // 5
@@ -94,7 +95,7 @@ def velocity_margin(grid, coef, vst, s, sd, k):
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def boundary(grid, coef, vst, j, s):
     """Joint j's velocity boundary V_j(s) = v_j / |dq_j(s)| and dV_j/ds at s."""
     n = coef.shape[2] // 5
@@ -104,19 +105,19 @@ def boundary(grid, coef, vst, j, s):
     return vst[j] / abs(dq), _boundary_slope(vst[j], dq, _column(coef, k, 4 * n + j, d))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _boundary_slope(v, dq, ddq):
     """dV/ds of a velocity boundary V = v / |dq|: -v sign(dq) ddq / dq^2."""
     sg = 1.0 if dq > 0.0 else -1.0
     return -v * sg * ddq / (dq * dq)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _column(coef, k, c, d):
     return coef[k, 0, c] + d * (coef[k, 1, c] + d * (coef[k, 2, c] + d * coef[k, 3, c]))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, der, tau):
     """
     Optimal control at (s, sd, lam2); fills val/der ([m, b, g] and s-derivatives), tau.
@@ -196,7 +197,7 @@ def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, de
     return u, arc, j, k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, k, kmax, val, der, tau, dy):
     """Fills dy = dy/dt at y; returns (u, arc, H, k, j), j the joint on its limit or -1."""
     n = tau_lo.shape[0]
@@ -250,7 +251,7 @@ def rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, k, kmax, val, der, tau, dy):
     return u, arc, H, k, j
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1, k2, k3, k4, tmp,
          out):
     """One RK4 step of length h from y (k1 = f(y) given); result in out."""
@@ -269,7 +270,7 @@ def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0, dt,
           max_steps, record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
     """
@@ -398,7 +399,22 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                               tau, sk1, k2, k3, k4, tmp, yn)
                     for i in range(5):
                         ys[i] = yn[i]
-        if yn[1] <= 0.0 and yn[0] <= s_f:
+        stop = yn[1] <= 0.0 and yn[0] <= s_f
+        if yn[0] >= s_f:
+            # s crosses s_f inside the step
+            h = hs * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
+            for _ in range(8):
+                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
+                          k1, k2, k3, k4, tmp, ye)
+                if ye[1] <= 0.0:
+                    break
+                dh = (s_f - ye[0]) / ye[1]
+                h += dh
+                if abs(dh) <= 1e-15 * hs:
+                    break
+            status = PASSED_END
+            stop = ye[1] <= 0.0       # it stops first, before s_f or just past it
+        if stop:
             # sd crosses zero inside the step: Newton on the sub-step length
             h = hs * y[1] / max(y[1] - yn[1], 1e-300)
             for _ in range(8):
@@ -413,22 +429,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
                 if abs(dh) <= 1e-15 * hs:
                     break
             status = STOPPED
-        elif yn[0] >= s_f:
-            # s crosses s_f inside the step
-            h = hs * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
-            for _ in range(8):
-                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
-                          k1, k2, k3, k4, tmp, ye)
-                if ye[1] <= 0.0:
-                    break
-                dh = (s_f - ye[0]) / ye[1]
-                h += dh
-                if abs(dh) <= 1e-15 * hs:
-                    break
-            status = PASSED_END
         if status >= 0:
-            if status == PASSED_END and ye[1] <= 0.0:
-                status = STOPPED
             t += h
             for i in range(5):
                 y[i] = ye[i]
@@ -477,7 +478,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
     return OUT_OF_STEPS, nodes, t, y[0], y[1], u, y[4], hmax, y[2], y[3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, i, t, y, dy, u, arc, H):
     rec_t[i] = t
     for c in range(5):
@@ -488,7 +489,7 @@ def _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, i, t, y, dy, u, arc, H):
     rec_H[i] = H
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def control_many(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, bjoint):
     """
     The optimal control law at K states: arrays (K,) in, u (K,) and arc (K,) out.
@@ -511,7 +512,7 @@ def control_many(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, bjoint):
     return u, arc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out, s_out, sd_out,
           u_out):
     """
@@ -588,7 +589,7 @@ SEG_BOUNDARY = 3   # from joint j's velocity boundary at a fixed s0, riding it
 SEG_EXIT = 4       # from joint j's velocity boundary at s0 = a, leaving it (interior law)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def start_lam1(grid, coef, tau_lo, tau_hi, vst, eps2, s0, sd0, lam2, joint):
     """
     lam1 at (s0, sd0 > 0) with lam2 from H = 0, with the control the law gives there
@@ -609,7 +610,7 @@ def start_lam1(grid, coef, tau_lo, tau_hi, vst, eps2, s0, sd0, lam2, joint):
     return -(1.0 + eps2 * tt + lam2 * u) / sd0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def segment_start(grid, coef, tau_lo, tau_hi, vst, eps2, kind, joint, s0, a, lam2, lam1, soft):
     """
     The start of a multiple-shooting segment (kind SEG_*): its vst (boundary joint and
@@ -632,7 +633,7 @@ def segment_start(grid, coef, tau_lo, tau_hi, vst, eps2, kind, joint, s0, a, lam
     return v, ss, sd, l1, lam2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps2, kind,
              backward, joint, s0, a, lam2, lam1, target, dt, max_steps, soft, out):
     """

@@ -4,7 +4,7 @@ Benchmarks of te_planner, all measured in one run on this machine.
 1. Service round trips (the node started as a user does): median wall time of
    toppra, pmp and direct plans for a few paths and eps^2, their costs, and the
    ratios pmp/toppra and direct/pmp; the built-in arm (a), the Panda from its
-   URDF (b).
+   URDF (b), the UR5 (d); time_factor requests against one pmp plan (c).
 2. Planning cost against the grid size (in-process Planner), N = 100 .. 2000, and
    (2b) of pmp against its RK4 steps.
 3. Convergence of the direct method with the grid against the pmp cost (from above on
@@ -69,6 +69,34 @@ def service_table(title, ros_args, cases, eps2s, repeats):
                     print(f'{name:>12} {eps2:7g} {t_to * 1e3:8.1f} {t_pmp * 1e3:8.1f} '
                           f'{t_dir * 1e3:8.1f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f} '
                           f'{r_pmp.cost:10.6f} {r_dir.cost:10.6f} {r_pmp.method:>9}')
+    finally:
+        stop_node(proc)
+
+
+def time_factor_table(repeats):
+    """Round trips of time_factor requests against one pmp plan of the same path."""
+    env = os.environ.copy()
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(random.randint(30, 90)))
+    os.environ.update(env)
+    proc = start_node([], env=env, stdout=open(os.devnull, 'w'), stderr=open(os.devnull, 'w'))
+    print(f'\n1c. time_factor round trips, built-in arm (median of {repeats}), ms')
+    print(f'{"case":>12} {"f":>5} {"pmp(eps)":>9} {"factor":>8} {"ratio":>6} '
+          f'{"t_f/t_opt":>9} {"eps found":>10}')
+    try:
+        with PlanClient(wait=60) as client:
+            for name, names, w in ARM_CASES:
+                for f in (1.05, 1.15, 1.5):
+                    times, r = [], None
+                    for _ in range(repeats):
+                        t0 = time.perf_counter()
+                        r = client.plan(names, w, -1.0, 'pmp', time_factor=f)
+                        times.append(time.perf_counter() - t0)
+                    t_f = statistics.median(times)
+                    t_one, _ = _median_call(client, names, w, r.epsilon, 'pmp', repeats)
+                    print(f'{name:>12} {f:5g} {t_one * 1e3:9.1f} {t_f * 1e3:8.1f} '
+                          f'{t_f / t_one:6.2f} {r.motion_time / r.time_optimal_time:9.5f} '
+                          f'{r.epsilon:10.4g}')
     finally:
         stop_node(proc)
 
@@ -164,12 +192,22 @@ def main(argv=None):
     p.add_argument('--repeats', type=int, default=7)
     args = p.parse_args(argv)
     print(f'python {sys.version.split()[0]}, {os.cpu_count()} cores')
-    service_table('1a. service round trips, built-in arm', [], ARM_CASES, (0.1, 0.005, 1e-4),
-                  args.repeats)
+    rng = np.random.default_rng(7)
+    walk = np.cumsum(rng.uniform(-1.0, 1.0, (200, 2)) * 0.02, axis=0)
+    service_table('1a. service round trips, built-in arm', [],
+                  ARM_CASES + [('arm 200 wp', ['joint1', 'joint2'], walk.tolist())],
+                  (0.1, 0.005, 1e-4), args.repeats)
+    time_factor_table(args.repeats)
     urdf, _, names, w = panda_case()
     service_table('1b. service round trips, Panda (gravity, velocity limits)',
                   ['-p', f'urdf_file:={urdf}'], [('panda 10 wp', names, w.tolist())],
                   (0.01, 0.005, 0.001), args.repeats)
+    ur5 = example_robot_urdf('ur_description/urdf/ur5_robot.urdf')
+    model = RobotModel.from_urdf_file(ur5)
+    service_table('1d. service round trips, UR5 (gravity)', ['-p', f'urdf_file:={ur5}'],
+                  [('ur5 200 wp', model.joint_names,
+                    panda_sine_waypoints(model, 200).tolist())], (0.01, 0.001, 1e-4),
+                  args.repeats)
     grid_table()
     steps_table()
     convergence_table()

@@ -47,14 +47,19 @@ def _median_call(client, names, w, eps, method, repeats):
     return statistics.median(times), last
 
 
-def service_table(title, ros_args, cases, eps2s, repeats):
-    """Median service round trips of toppra, pmp and direct plans on one node."""
+def _start(ros_args):
+    """A node of the benchmark's own (localhost discovery, a random domain)."""
     env = os.environ.copy()
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(random.randint(30, 90)))
     os.environ.update(env)
-    proc = start_node(ros_args, env=env, stdout=open(os.devnull, 'w'),
+    return start_node(ros_args, env=env, stdout=open(os.devnull, 'w'),
                       stderr=open(os.devnull, 'w'))
+
+
+def service_table(title, ros_args, cases, eps2s, repeats):
+    """Median service round trips of toppra, pmp and direct plans on one node."""
+    proc = _start(ros_args)
     print(f'\n{title} (median of {repeats}), ms')
     print(f'{"case":>12} {"eps^2":>7} {"toppra":>8} {"pmp":>8} {"direct":>8} {"pmp/toppra":>10} '
           f'{"direct/pmp":>10} {"J pmp":>10} {"J direct":>10} {"pmp used":>9}')
@@ -75,11 +80,7 @@ def service_table(title, ros_args, cases, eps2s, repeats):
 
 def time_factor_table(repeats):
     """Round trips of time_factor requests against one pmp plan of the same path."""
-    env = os.environ.copy()
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_DOMAIN_ID', str(random.randint(30, 90)))
-    os.environ.update(env)
-    proc = start_node([], env=env, stdout=open(os.devnull, 'w'), stderr=open(os.devnull, 'w'))
+    proc = _start([])
     print(f'\n1c. time_factor round trips, built-in arm (median of {repeats}), ms')
     print(f'{"case":>12} {"f":>5} {"pmp(eps)":>9} {"factor":>8} {"ratio":>6} '
           f'{"t_f/t_opt":>9} {"eps found":>10}')

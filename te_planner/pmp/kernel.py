@@ -271,6 +271,27 @@ def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1
 
 
 @njit(cache=True, error_model='numpy')
+def _step_to(grid, coef, tlo, thi, vst, eps2, y, hs, s_full, target, kk, kmax, val, der, tau,
+             k1, k2, k3, k4, tmp, out):
+    """
+    The RK4 step from y (k1 = f(y)) that ends on s = target, a step of hs having ended at
+    s_full beyond it: Newton on the step length; the end state in out. Stops early where
+    the motion comes to rest first (out[1] <= 0). Returns (step length, interval hint).
+    """
+    h = hs * (target - y[0]) / max(s_full - y[0], 1e-300)
+    for _ in range(8):
+        kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, kmax, val, der, tau, k1, k2, k3,
+                  k4, tmp, out)
+        if out[1] <= 0.0:
+            break
+        dh = (target - out[0]) / out[1]
+        h += dh
+        if abs(dh) <= 1e-15 * hs:
+            break
+    return h, kk
+
+
+@njit(cache=True, error_model='numpy')
 def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0, dt,
           max_steps, record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
     """
@@ -366,16 +387,8 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             # cut the step at the waypoint: Newton on the sub-step length
             target = breaks[nb]
             kb = break_idx[nb] - 1  # the interval that ends on the waypoint
-            h = hs * (target - y[0]) / max(yn[0] - y[0], 1e-300)
-            for _ in range(8):
-                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, kb, val, der, tau,
-                          k1, k2, k3, k4, tmp, yn)
-                if yn[1] <= 0.0:
-                    break
-                dh = (target - yn[0]) / yn[1]
-                h += dh
-                if abs(dh) <= 1e-15 * hs:
-                    break
+            h, kk = _step_to(grid, coef, tlo, thi, vst, eps2, y, hs, yn[0], target, kk, kb,
+                             val, der, tau, k1, k2, k3, k4, tmp, yn)
             nb += 1
             fresh = False
             if yn[1] <= 0.0:  # stopped before the waypoint: redo the full step below
@@ -402,16 +415,8 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
         stop = yn[1] <= 0.0 and yn[0] <= s_f
         if yn[0] >= s_f:
             # s crosses s_f inside the step
-            h = hs * (s_f - y[0]) / max(yn[0] - y[0], 1e-300)
-            for _ in range(8):
-                kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, h, kk, KMAX, val, der, tau,
-                          k1, k2, k3, k4, tmp, ye)
-                if ye[1] <= 0.0:
-                    break
-                dh = (s_f - ye[0]) / ye[1]
-                h += dh
-                if abs(dh) <= 1e-15 * hs:
-                    break
+            h, kk = _step_to(grid, coef, tlo, thi, vst, eps2, y, hs, yn[0], s_f, kk, KMAX,
+                             val, der, tau, k1, k2, k3, k4, tmp, ye)
             status = PASSED_END
             stop = ye[1] <= 0.0       # it stops first, before s_f or just past it
         if stop:

@@ -39,6 +39,8 @@ WEIGHT_FLOOR = 1e-12
 # a time_factor plan: its motion time within this fraction of factor x the time-optimal
 # time, found within this many plans
 TIME_FACTOR_TOLERANCE = 5e-4
+TIME_FACTOR_COARSE = 3e-3      # the search on coarse direct solutions stops this close,
+TIME_FACTOR_GRID = 60          # on this many grid intervals
 TIME_FACTOR_ITERATIONS = 12
 SPAN = 4.0          # the longest step of the search in log eps^2
 # the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
@@ -144,6 +146,47 @@ def check_energy_weights(weights, joint_names):
     if not np.any(w > 0):
         raise PlanningError('energy_weights are all 0: at least one must be positive')
     return w
+
+
+def _search(run, x, slope, factor, t_opt, tol):
+    """
+    x = log eps^2 where the motion run(eps) takes factor x t_opt (within tol): secant steps
+    on y = log(t_f / t_opt - 1) - log(factor - 1) (at most SPAN in x; starting from slope),
+    regula falsi (Illinois) once bracketed. run returns a duration or a tuple whose first
+    item is a motion. Returns (x, the last slope, run's result there, evaluations).
+    PlanningError where the factor is beyond the slowest optimum or not found.
+    """
+    goal = math.log(factor - 1.0)
+    pts, lo, hi = [], None, None
+    for it in range(TIME_FACTOR_ITERATIONS):
+        e = math.exp(0.5 * x)
+        res = run(e)
+        t_f = res if isinstance(res, float) else res[0].duration
+        if abs(t_f / (factor * t_opt) - 1) <= tol:
+            return x, slope, res, it + 1
+        y = math.log(max(t_f / t_opt - 1.0, 1e-12)) - goal
+        pts.append((x, y))
+        if len(pts) >= 2 and pts[-1][0] != pts[-2][0]:
+            slope = (pts[-1][1] - pts[-2][1]) / (pts[-1][0] - pts[-2][0])
+        if y < 0 and (lo is None or x > lo[0]):
+            lo = (x, y)
+        if y > 0 and (hi is None or x < hi[0]):
+            hi = (x, y)
+        if lo is not None and hi is not None:
+            x = lo[0] - lo[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])       # regula falsi
+            if len(pts) >= 2 and pts[-2][1] * y > 0:                   # Illinois: no stall
+                x = 0.5 * (x + (lo[0] if y > 0 else hi[0]))
+            continue
+        if y < 0 and len(pts) >= 3 and slope < 0.01:
+            raise PlanningError(
+                f'time_factor {factor:g} is beyond the slowest optimum of this path: with '
+                f'gravity, holding the arm costs energy too, and at eps = {e:.3g} the motion '
+                f'takes {t_f / t_opt:.4g} x time-optimal, barely more than at smaller eps '
+                '(ask for a smaller time_factor)')
+        x = x - float(np.clip(y / max(slope, 0.1), -SPAN, SPAN))
+    raise PlanningError(f'time_factor {factor:g}: no eps found within '
+                        f'{TIME_FACTOR_ITERATIONS} plans (the last took {t_f / t_opt:.5g} x '
+                        'time-optimal)')
 
 
 class _Stages:
@@ -434,61 +477,42 @@ class Planner:
         eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
         solve(eps).
 
-        t_f(eps) increases with eps. The search runs on y = log(t_f / t_opt - 1), the log of
-        the excess time, against x = log eps^2, near straight at both ends (a power of eps
-        near the time optimum, eps^(1/2) far from it): secant steps (at most SPAN in x),
-        regula falsi once the target is bracketed. It starts from the free motion's
-        t_f = (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the path's mean |m|,
-        over its length L) with a slope of 1 (as measured on the built-in arm). With
-        gravity, t_f(eps) is
-        bounded (holding the arm costs energy too): a factor beyond the least-energy motion
-        is refused.
+        t_f(eps) increases with eps. The search (_search) runs on y = log(t_f / t_opt - 1),
+        the log of the excess time, against x = log eps^2. First on a cheap motion, the
+        direct solution on TIME_FACTOR_GRID intervals of the plan's grid (its time is about
+        1e-3 off: close enough to start from), from the free motion's t_f =
+        (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the path's mean |m|,
+        over its length L); then with solve itself, from there. With gravity t_f(eps) is
+        bounded (holding the arm costs energy too): a factor beyond the slowest optimum is
+        refused.
         """
         t_opt = topp.duration
-        target = factor * t_opt
         if eps_given:
             notes.append(f'time_factor {factor:g} given: the epsilon of the request is not '
                          'used')
         if factor == 1.0:
             notes.append('time_factor 1: the time-optimal plan')
             return 0.0, solve(0.0)
-        goal = math.log(factor - 1.0)
         mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
-        x = math.log(target ** 4 / (36.0 * mbar ** 2 * pd.length ** 2))
-        pts, lo, hi = [], None, None
-        for it in range(TIME_FACTOR_ITERATIONS):
-            e = math.exp(0.5 * x)
-            res = solve(e)
-            t_f = res[0].duration
-            if abs(t_f / target - 1) <= TIME_FACTOR_TOLERANCE:
-                diag['time_factor_solves'] = it + 1
-                notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
-                             f'{t_f / t_opt:.5f} x time-optimal ({it + 1} plans)')
-                return e, res
-            y = math.log(max(t_f / t_opt - 1.0, 1e-12)) - goal
-            pts.append((x, y))
-            if y < 0 and (lo is None or x > lo[0]):
-                lo = (x, y)
-            if y > 0 and (hi is None or x < hi[0]):
-                hi = (x, y)
-            if lo is not None and hi is not None:
-                x = lo[0] - lo[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])   # regula falsi
-                if len(pts) >= 2 and pts[-2][1] * y > 0:               # Illinois: no stall
-                    x = 0.5 * (x + (lo[0] if y > 0 else hi[0]))
-                continue
-            slope = 1.0
-            if len(pts) >= 2 and pts[-1][0] != pts[-2][0]:
-                slope = (pts[-1][1] - pts[-2][1]) / (pts[-1][0] - pts[-2][0])
-            if y < 0 and len(pts) >= 3 and slope < 0.01:
-                raise PlanningError(
-                    f'time_factor {factor:g} is beyond the slowest optimum of this path: '
-                    f'with gravity, holding the arm costs energy too, and at eps = {e:.3g} the '
-                    f'motion takes {t_f / t_opt:.4g} x time-optimal, barely more than at '
-                    'smaller eps (ask for a smaller time_factor)')
-            x = x - float(np.clip(y / max(slope, 0.1), -SPAN, SPAN))
-        raise PlanningError(f'time_factor {factor:g}: no eps found within '
-                            f'{TIME_FACTOR_ITERATIONS} plans (the last took '
-                            f'{pts[-1][1]:+.3g} in log excess time from the target)')
+        x = math.log((factor * t_opt) ** 4 / (36.0 * mbar ** 2 * pd.length ** 2))
+        nodes = pmp.ladder.seed_nodes(pd, TIME_FACTOR_GRID)
+
+        def coarse(e):
+            return solve_direct(pd, e, nodes=nodes)
+        slope, cheap = 1.0, 0
+        try:
+            x, slope, _, cheap = _search(lambda e: coarse(e).duration, x, slope, factor,
+                                         t_opt, TIME_FACTOR_COARSE)
+        except DirectFailure:
+            pass
+        x, _, res, plans = _search(lambda e: solve(e), x, slope, factor, t_opt,
+                                   TIME_FACTOR_TOLERANCE)
+        e = math.exp(0.5 * x)
+        diag['time_factor_solves'] = plans
+        notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
+                     f'{res[0].duration / t_opt:.5f} x time-optimal ({plans} plans, after '
+                     f'{cheap} coarse direct ones)')
+        return e, res
 
     # ---------------------------------------------------------------- methods
     def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):

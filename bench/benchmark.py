@@ -38,6 +38,15 @@ ARM_CASES = [
 ]
 
 
+def _arm_200():
+    """200 waypoints on the built-in arm: along the s-curve's spline, and a random walk."""
+    path = JointPath(ARM_CASES[1][2])
+    smooth = path(np.linspace(0.0, path.length, 200))
+    walk = np.cumsum(np.random.default_rng(7).uniform(-1.0, 1.0, (200, 2)) * 0.02, axis=0)
+    return [('arm 200 wp', ['joint1', 'joint2'], smooth.tolist()),
+            ('arm walk 200', ['joint1', 'joint2'], walk.tolist())]
+
+
 def _median_call(client, names, w, eps, method, repeats):
     times, last = [], None
     for _ in range(repeats):
@@ -76,6 +85,9 @@ def service_table(title, ros_args, cases, eps2s, repeats):
                           f'{r_pmp.cost:10.6f} {r_dir.cost:10.6f} {r_pmp.method:>9}')
     finally:
         stop_node(proc)
+
+
+ARM_200 = _arm_200()
 
 
 def time_factor_table(repeats):
@@ -193,10 +205,7 @@ def main(argv=None):
     p.add_argument('--repeats', type=int, default=7)
     args = p.parse_args(argv)
     print(f'python {sys.version.split()[0]}, {os.cpu_count()} cores')
-    rng = np.random.default_rng(7)
-    walk = np.cumsum(rng.uniform(-1.0, 1.0, (200, 2)) * 0.02, axis=0)
-    service_table('1a. service round trips, built-in arm', [],
-                  ARM_CASES + [('arm 200 wp', ['joint1', 'joint2'], walk.tolist())],
+    service_table('1a. service round trips, built-in arm', [], ARM_CASES + ARM_200,
                   (0.1, 0.005, 1e-4), args.repeats)
     time_factor_table(args.repeats)
     urdf, _, names, w = panda_case()

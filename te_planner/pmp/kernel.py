@@ -44,6 +44,7 @@ INADMISSIBLE = 9
 
 NSUB = 32          # sub-steps of a step in which the control law switches
 STEP_TOL = 1e-7    # local error indicator bound of a step (relative), see shoot
+DENSE_SUB = 4      # sub-steps of a node interval when a sample is integrated inside it
 
 VELOCITY = 2       # arc code: on a velocity boundary
 
@@ -525,9 +526,9 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
     sd_out, u_out.
 
     Each is integrated from the node before it, with the control law of that node's arc
-    (bjoint: the velocity boundary it rides, -1: none), as the shot itself was: one RK4
-    step, or NSUB sub-steps of the node interval where the law switches inside it (the
-    law differs at its two nodes). Where two nodes share a time (a junction of shot
+    (bjoint: the velocity boundary it rides, -1: none), as the shot itself was: RK4
+    steps of a DENSE_SUB-th of the node interval, or an NSUB-th where the law switches
+    inside it (the law differs at its two nodes). Where two nodes share a time (a junction of shot
     pieces) the later one is used. A time at or after the last node gives that node.
     """
     n = tau_lo.shape[0]
@@ -565,9 +566,12 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
                                      kk, kmax, val, der, tau, k1)
             u, arc, _, kk, j = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, kk, kmax, val, der,
                                    tau, k1)
-            h = t_nodes[node + 1] - t_nodes[node]
+            # sub-steps of a quarter of the node interval (NSUB where the law switches): the
+            # partial steps' error, which the sample's control law does not share, is then
+            # 4^4 times below the step's own
+            h = (t_nodes[node + 1] - t_nodes[node]) / DENSE_SUB
             if arc0 != arc or j0 != j:
-                h /= NSUB
+                h = (t_nodes[node + 1] - t_nodes[node]) / NSUB
             while span > 0.0:
                 step = min(h, span)
                 kk = _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, step, kk, kmax, val, der,

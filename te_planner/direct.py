@@ -72,7 +72,7 @@ def solve_direct(pd, eps, deadline=None, nodes=None):
             if left <= 0:
                 errors.append('planning_timeout reached')
                 break
-            settings.time_limit = left
+            settings.time_limit = min(left, 1e9)
         result = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
         status = str(result.status)
         if status in _ACCEPTED:

@@ -187,6 +187,7 @@ class TePlannerNode(Node):
         self._values = values
         warm_up()  # load the compiled integrator now, not in the first request
         self._lock = threading.Lock()         # guards _values and _planner swaps
+        self._cancel = threading.Event()      # set when the node stops: plans end early
         self._plan_lock = threading.Lock()    # one plan at a time (pinocchio data is shared)
         self._staged = None                   # values accepted by _on_set, applied by _post_set
         self.add_on_set_parameters_callback(self._on_set)
@@ -296,7 +297,7 @@ class TePlannerNode(Node):
         settings, planner, fill_effort = self.settings()
         with self._plan_lock:
             result = planner.plan(joint_names, waypoints, epsilon, method, settings,
-                                  time_factor)
+                                  time_factor, self._cancel)
         text = f'in {result.planning_time:.3f} s: {result.message}'
         if result.success:
             self.get_logger().info(f'plan ok {text}')
@@ -349,6 +350,7 @@ class TePlannerNode(Node):
                 self.get_logger().error(f'internal error on ~/waypoints: {exc!r}')
 
     def destroy_node(self):
+        self._cancel.set()          # a plan in progress stops at its next budget check
         with self._wake:
             self._stop = True
             self._wake.notify()

@@ -123,10 +123,49 @@ class PlanResult:
     diagnostics: dict = field(default_factory=dict)
 
 
+class Deadline:
+    """
+    The time.monotonic() value a plan must end by, compared and subtracted like that float
+    wherever the stages take a deadline; once the cancel event is set (the node is
+    stopping) it has passed.
+    """
+
+    def __init__(self, at, cancel=None):
+        self.at, self.cancel = at, cancel
+
+    @property
+    def cancelled(self):
+        return self.cancel is not None and self.cancel.is_set()
+
+    def _value(self):
+        return -math.inf if self.cancelled else self.at
+
+    def __lt__(self, now):
+        return self._value() < now
+
+    def __le__(self, now):
+        return self._value() <= now
+
+    def __gt__(self, now):
+        return self._value() > now
+
+    def __ge__(self, now):
+        return self._value() >= now
+
+    def __sub__(self, now):
+        return self._value() - now
+
+
+def _out_of_time(deadline, settings, what):
+    """The message of a plan stopped by its deadline (or by its cancellation)."""
+    if isinstance(deadline, Deadline) and deadline.cancelled:
+        return f'the plan was cancelled {what}: the node is stopping'
+    return f'planning_timeout ({settings.planning_timeout} s) ran out {what}'
+
+
 def _check_deadline(deadline, settings, stage):
     if deadline is not None and time.monotonic() > deadline:
-        raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out after '
-                            f'{stage}')
+        raise PlanningError(_out_of_time(deadline, settings, f'after {stage}'))
 
 
 def _fmt(x):
@@ -233,7 +272,7 @@ class Planner:
 
     # ---------------------------------------------------------------- requests
     def plan(self, joint_names, waypoints, epsilon=-1.0, method='',
-             settings=PlannerSettings(), time_factor=-1.0):
+             settings=PlannerSettings(), time_factor=-1.0, cancel=None):
         """
         Plan one request.
 
@@ -241,12 +280,13 @@ class Planner:
         waypoints: (K, len(joint_names)) positions; epsilon < 0 or method '' take the
         settings' defaults; time_factor f >= 1: the time-energy optimum whose motion time
         is f times the time-optimal time (its eps is found, and reported); 0: not used;
-        negative: the settings' default.
+        negative: the settings' default; cancel: a threading.Event that stops the plan at its
+        next check of the time budget (between stages and shots) when it is set.
         """
         start = time.monotonic()
         try:
             result = self._plan(joint_names, waypoints, epsilon, method, settings, start,
-                                time_factor)
+                                time_factor, cancel)
         except (PlanningError, ModelError) as exc:
             result = PlanResult(success=False, message=str(exc))
         except SampleCheckError as exc:
@@ -358,11 +398,13 @@ class Planner:
             return None
         return np.maximum(sub, WEIGHT_FLOOR * np.max(sub))
 
-    def _plan(self, joint_names, waypoints, epsilon, method, settings, start, time_factor):
+    def _plan(self, joint_names, waypoints, epsilon, method, settings, start, time_factor,
+              cancel):
         model, W, eps, method, dropped, kept, weights = self._validate(
             joint_names, waypoints, epsilon, method, settings)
         factor = _time_factor(time_factor, settings, method)
-        deadline = start + settings.planning_timeout if settings.planning_timeout > 0 else None
+        deadline = Deadline(start + settings.planning_timeout if settings.planning_timeout > 0
+                            else math.inf, cancel)
         clock = _Stages()
         path = JointPath(W)
         pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
@@ -532,8 +574,8 @@ class Planner:
         try:
             sol = pmp.solve(problem)
         except pmp.PlanningTimeout:
-            raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
-                                'before the PMP shooting converged') from None
+            raise PlanningError(_out_of_time(deadline, settings, 'before the PMP shooting '
+                                             'converged')) from None
         except pmp.PmpFailure as exc:
             notes.append(f'pmp failed ({exc}); answered by direct')
             diag['seed_time'] = problem.seed_time
@@ -552,8 +594,8 @@ class Planner:
             motion = solve_direct(pd, eps, deadline)
         except DirectFailure as exc:
             if deadline is not None and time.monotonic() >= deadline:
-                raise PlanningError(f'planning_timeout ({settings.planning_timeout} s) ran out '
-                                    f'in the direct method: {exc}') from None
+                raise PlanningError(_out_of_time(deadline, settings,
+                                                 f'in the direct method: {exc}')) from None
             raise PlanningError(f'direct method: {exc}') from None
         diag['direct_solver_status'] = motion.solver_status
         return motion

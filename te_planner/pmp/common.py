@@ -269,13 +269,6 @@ def boundary(pd, joint, s):
     return K.boundary(pd.s, pd.coef, pd.velocity_state(), int(joint), float(s))
 
 
-def lam1_from_H(pd, eps2, s, sd, lam2, joint=-1):
-    """lam1 that makes H = 0 at (s, sd) with lam2 (the control follows from lam2 alone,
-    or rides joint's velocity boundary)."""
-    return K.start_lam1(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, pd.velocity_state(), eps2,
-                        float(s), float(sd), float(lam2), int(joint))
-
-
 def pd_dq(pd, s):
     """q'(s) (K, n) from the path-dynamics splines (exact: q' is quadratic per segment)."""
     k = pd.interval(s)

@@ -496,29 +496,6 @@ def _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, i, t, y, dy, u, arc, H):
 
 
 @njit(cache=True, error_model='numpy')
-def control_many(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, bjoint):
-    """
-    The optimal control law at K states: arrays (K,) in, u (K,) and arc (K,) out.
-
-    bjoint (K,): the velocity boundary each state rides (-1: none).
-    """
-    n = tau_lo.shape[0]
-    vst = vst.copy()
-    val = np.empty(5 * n)
-    der = np.empty(5 * n)
-    tau = np.empty(n)
-    K = s.shape[0]
-    u = np.empty(K)
-    arc = np.empty(K, dtype=np.int64)
-    k = 0
-    for i in range(K):
-        vst[n] = bjoint[i]
-        u[i], arc[i], _, k = control(grid, coef, tau_lo, tau_hi, vst, eps2, s[i], sd[i],
-                                     lam2[i], k, grid.shape[0], val, der, tau)
-    return u, arc
-
-
-@njit(cache=True, error_model='numpy')
 def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out, s_out, sd_out,
           u_out):
     """

@@ -57,10 +57,10 @@ def main():
                 eps = eps2 ** 0.5
                 t_pmp, r = timed(planner, names, w, eps, 'pmp', settings, reps)
                 t_dir, _ = timed(planner, names, w, eps, 'direct', settings, reps)
+                how = f' ({r.diagnostics["shooting"]})' if r.method == 'pmp' else ''
                 print(f'{robot:>6} {k:5d} {eps2:7g} {1e3 * t_to:8.0f} {1e3 * t_pmp:8.0f} '
                       f'{1e3 * t_dir:8.0f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f}  '
-                      f'{r.method}{" (" + r.diagnostics["shooting"] + ")" if r.method == "pmp" else ""}',
-                      flush=True)
+                      f'{r.method}{how}', flush=True)
                 if r.success:
                     stages.append((robot, k, eps2, r.method, r.diagnostics['stage_times']))
     print('\nB. where the time of a pmp request goes [ms] (the same runs)')

@@ -42,8 +42,9 @@ def main(argv):
             lim = limits[:7]
             peak = np.max(np.abs(tau), axis=0) / lim
             step = np.max(np.abs(np.diff(tau, axis=0)), axis=0) / lim
-            print(f'{f:4g} {label:>12} {r.epsilon:9.3g} {r.motion_time / r.time_optimal_time:9.4f} '
-                  f'{r.method:>6}  ' + ' '.join(f'{p:5.2f}/{s:5.3f}' for p, s in zip(peak, step)))
+            ratio = r.motion_time / r.time_optimal_time
+            print(f'{f:4g} {label:>12} {r.epsilon:9.3g} {ratio:9.4f} {r.method:>6}  '
+                  + ' '.join(f'{p:5.2f}/{s:5.3f}' for p, s in zip(peak, step)))
 
 
 if __name__ == '__main__':

@@ -107,8 +107,9 @@ class PathDynamics:
         sign[3 * n:4 * n] = -1.0
         s = L - self.s[::-1]
         s[0], s[-1] = 0.0, L
-        return PathDynamics(s=s, q=self.q[::-1].copy(), dq=-self.dq[::-1], ddq=self.ddq[::-1].copy(),
-                            m=-self.m[::-1], b=self.b[::-1].copy(), g=self.g[::-1].copy(),
+        return PathDynamics(s=s, q=self.q[::-1].copy(), dq=-self.dq[::-1],
+                            ddq=self.ddq[::-1].copy(), m=-self.m[::-1], b=self.b[::-1].copy(),
+                            g=self.g[::-1].copy(),
                             tau_lo=self.tau_lo, tau_hi=self.tau_hi, v_max=self.v_max,
                             coef=coef * sign, breaks=L - self.breaks[::-1])
 

@@ -278,13 +278,14 @@ def pd_dq(pd, s):
 
 
 def velocity_excess(pd, motion, tol):
-    """s where the motion's nodes first break a velocity limit by more than tol, or None."""
+    """(s, joint) where the motion's nodes break a velocity limit most, if by more than tol;
+    None if they keep every limit."""
     if pd.v_max is None:
         return None
     s, sd = motion.y[:, 0], motion.y[:, 1]
-    ratio = np.max(np.abs(pd_dq(pd, s)) * sd[:, None] / pd.v_max, axis=1)
-    over = ratio > 1 + tol
-    return float(s[np.argmax(over)]) if over.any() else None
+    ratio = np.abs(pd_dq(pd, s)) * sd[:, None] / pd.v_max
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    return (float(s[k]), int(j)) if ratio[k, j] > 1 + tol else None
 
 
 def seed_arcs(pd, guess, margin=1e-3):

@@ -118,7 +118,7 @@ def solve(problem, rungs=RUNGS):
             sol = rung.solve(problem)
             over = velocity_excess(problem.pd, sol.motion, problem.tol)
             if over is not None:
-                raise PmpFailure(f'its motion breaks a velocity limit at s = {over:.4g}')
+                raise PmpFailure(f'its motion breaks a velocity limit at s = {over[0]:.4g}')
             if not np.isfinite(sol.duration + sol.energy):
                 raise PmpFailure('its motion is not finite')
         except PmpFailure as exc:

@@ -34,6 +34,7 @@ starting guess does not reach its end: the costate dynamics are unstable, fastes
 the path's inertia is low, so a segment must be short there.
 """
 
+import time
 import warnings
 
 import numpy as np
@@ -44,7 +45,7 @@ from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from . import kernel as K
 from .common import (PmpFailure, PmpSolution, PlanningTimeout, initial_costate, integrate,
-                     join, pd_dq, recorded, shot_motion)
+                     join, recorded, shot_motion, velocity_excess)
 
 FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
 _KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT}
@@ -139,7 +140,6 @@ class _Problem:
 
     def shoot(self, arrays, soft=True):
         """Arrival rows (status, s, sd, u, lam1, lam2) of the segments given by arrays."""
-        import time
         if self.deadline is not None and time.monotonic() > self.deadline:
             raise PlanningTimeout('planning_timeout reached during multiple shooting')
         out = np.empty((len(arrays[0]), 6))
@@ -471,20 +471,10 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
         raise PmpFailure('the converged motion leaves the admissible region (above the '
                          'maximum velocity curve, or a velocity arc beyond a torque limit)')
     sol = _assemble(prob, Z, out, seed, merit)
-    over = _worst_excess(pd, sol.motion, tol)
+    over = velocity_excess(pd, sol.motion, tol)
     if over is not None:
         raise _Excess(*over)
     return sol
-
-
-def _worst_excess(pd, motion, tol):
-    """(s, joint) where the motion's nodes break a velocity limit most, or None."""
-    if pd.v_max is None:
-        return None
-    s, sd = motion.y[:, 0], motion.y[:, 1]
-    ratio = np.abs(pd_dq(pd, s)) * sd[:, None] / pd.v_max
-    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    return (float(s[k]), int(j)) if ratio[k, j] > 1 + tol else None
 
 
 def _assemble(prob, Z, out, seed, merit):

@@ -547,7 +547,7 @@ class Planner:
                                          t_opt, TIME_FACTOR_COARSE)
         except DirectFailure:
             pass
-        x, _, res, plans = _search(lambda e: solve(e), x, slope, factor, t_opt,
+        x, _, res, plans = _search(solve, x, slope, factor, t_opt,
                                    TIME_FACTOR_TOLERANCE)
         e = math.exp(0.5 * x)
         diag['time_factor_solves'] = plans

@@ -27,7 +27,7 @@ from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.direct import solve_direct
-from te_planner.examples import panda_sine_waypoints
+from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
 from te_planner.planner import Planner, PlannerSettings
 from te_planner.sampling import sample_trajectory
 
@@ -90,15 +90,16 @@ def service_table(title, ros_args, cases, eps2s, repeats):
 ARM_200 = _arm_200()
 
 
-def time_factor_table(repeats):
-    """Round trips of time_factor requests against one pmp plan of the same path."""
-    proc = _start([])
-    print(f'\n1c. time_factor round trips, built-in arm (median of {repeats}), ms')
+def time_factor_table(title, ros_args, cases, repeats):
+    """Round trips of time_factor requests against one pmp plan of the same path (at the
+    eps found); a factor beyond the path's slowest optimum is refused (its time shown)."""
+    proc = _start(ros_args)
+    print(f'\n{title} (median of {repeats}), ms')
     print(f'{"case":>12} {"f":>5} {"pmp(eps)":>9} {"factor":>8} {"ratio":>6} '
-          f'{"t_f/t_opt":>9} {"eps found":>10}')
+          f'{"t_f/t_opt":>9} {"eps found":>10} {"method":>7}')
     try:
         with PlanClient(wait=60) as client:
-            for name, names, w in ARM_CASES:
+            for name, names, w in cases:
                 for f in (1.05, 1.15, 1.5):
                     times, r = [], None
                     for _ in range(repeats):
@@ -106,12 +107,22 @@ def time_factor_table(repeats):
                         r = client.plan(names, w, -1.0, 'pmp', time_factor=f)
                         times.append(time.perf_counter() - t0)
                     t_f = statistics.median(times)
+                    if not r.success:
+                        print(f'{name:>12} {f:5g} {"":>9} {t_f * 1e3:8.1f}  refused: '
+                              f'{r.message[:60]}')
+                        continue
                     t_one, _ = _median_call(client, names, w, r.epsilon, 'pmp', repeats)
                     print(f'{name:>12} {f:5g} {t_one * 1e3:9.1f} {t_f * 1e3:8.1f} '
                           f'{t_f / t_one:6.2f} {r.motion_time / r.time_optimal_time:9.5f} '
-                          f'{r.epsilon:10.4g}')
+                          f'{r.epsilon:10.4g} {r.method:>7}')
     finally:
         stop_node(proc)
+
+
+def panda_walks(panda, names):
+    """The real-arm test set's Panda random walks of 5 and 10 waypoints."""
+    return [(f'panda {k} wp', names, random_walk_waypoints(panda, names, k, seed=k).tolist())
+            for k in (5, 10)]
 
 
 def panda_case():
@@ -207,8 +218,11 @@ def main(argv=None):
     print(f'python {sys.version.split()[0]}, {os.cpu_count()} cores')
     service_table('1a. service round trips, built-in arm', [], ARM_CASES + ARM_200,
                   (0.1, 0.005, 1e-4), args.repeats)
-    time_factor_table(args.repeats)
-    urdf, _, names, w = panda_case()
+    time_factor_table('1c. time_factor round trips, built-in arm', [], ARM_CASES, args.repeats)
+    urdf, panda, names, w = panda_case()
+    time_factor_table('1c. time_factor round trips, Panda', ['-p', f'urdf_file:={urdf}'],
+                      panda_walks(panda, names) + [('panda sine', names, w.tolist())],
+                      args.repeats)
     service_table('1b. service round trips, Panda (gravity, velocity limits)',
                   ['-p', f'urdf_file:={urdf}'], [('panda 10 wp', names, w.tolist())],
                   (0.01, 0.005, 0.001), args.repeats)

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import brentq
 
 from .baseline import solve_time_optimal
 from .direct import DirectFailure, solve_direct
@@ -39,8 +40,8 @@ WEIGHT_FLOOR = 1e-12
 # a time_factor plan: its motion time within this fraction of factor x the time-optimal
 # time, found within this many plans
 TIME_FACTOR_TOLERANCE = 5e-4
-TIME_FACTOR_COARSE = 3e-3      # the search on coarse direct solutions stops this close,
-TIME_FACTOR_GRID = 60          # on this many grid intervals
+TIME_FACTOR_COARSE = 1e-2      # the search on coarse direct solutions stops this close,
+TIME_FACTOR_GRID = 30          # on this many grid intervals
 TIME_FACTOR_ITERATIONS = 12
 SPAN = 4.0          # the longest step of the search in log eps^2
 # the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
@@ -187,45 +188,97 @@ def check_energy_weights(weights, joint_names):
     return w
 
 
+class _Beyond(PlanningError):
+    """The time factor is beyond the slowest optimum of the path."""
+
+
+class _Found(Exception):
+    """The search's evaluation at x met the tolerance (raised out of brentq)."""
+
+    def __init__(self, x, res):
+        super().__init__(x)
+        self.x, self.res = x, res
+
+
+def _scaled_guess(topp, pd, factor):
+    """
+    x = log eps^2 at which the TOPP-RA motion slowed down uniformly by factor would be
+    optimal among its uniform slow-downs: eps^2 = -1 / (dE/dT) there (the multiplier of the
+    least-energy problem at a given time is 1 / eps^2), E(k) = k integral |a/k^2 + g|^2 dt
+    over the TOPP-RA motion's times, a = m sdd + b sd^2 its inertial torques. Where that
+    E does not fall with k (gravity dominates), the free motion's eps: t_f =
+    (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the path's mean |m|, over
+    its length L).
+    """
+    t = np.linspace(0.0, topp.duration, 2001)
+    s, sd, sdd = topp.state(t)
+    m, b, g = pd.evaluate(s)
+    a = m * sdd[:, None] + b * (sd ** 2)[:, None]
+    tau = a / factor ** 2 + g
+    dE = np.trapezoid(np.sum(tau * tau - 4.0 * tau * a / factor ** 2, axis=1), t)
+    if dE < 0:
+        return math.log(-topp.duration / dE)
+    mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
+    return math.log((factor * topp.duration) ** 4 / (36.0 * mbar ** 2 * pd.length ** 2))
+
+
 def _search(run, x, slope, factor, t_opt, tol):
     """
-    x = log eps^2 where the motion run(eps) takes factor x t_opt (within tol): secant steps
-    on y = log(t_f / t_opt - 1) - log(factor - 1) (at most SPAN in x; starting from slope),
-    regula falsi (Illinois) once bracketed. run returns a duration or a tuple whose first
-    item is a motion. Returns (x, the last slope, run's result there, evaluations).
-    PlanningError where the factor is beyond the slowest optimum or not found.
+    x = log eps^2 where the motion run(eps) takes factor x t_opt (within tol), on
+    y = log(t_f / t_opt - 1) - log(factor - 1), which increases with x: secant steps (at
+    most SPAN in x, the first with slope) until the root is bracketed, then Brent's method
+    on the bracket. run returns a duration or a tuple whose first item is a motion.
+    Returns (x, the secant slope of the two evaluations nearest to x, run's result there,
+    evaluations). PlanningError where the factor is beyond the slowest optimum or not
+    found.
     """
     goal = math.log(factor - 1.0)
-    pts, lo, hi = [], None, None
-    for it in range(TIME_FACTOR_ITERATIONS):
-        e = math.exp(0.5 * x)
-        res = run(e)
+    pts = []
+
+    def y_of(x):
+        for p in pts:              # brentq starts by evaluating the bracket's ends again
+            if p[0] == x:
+                return p[1]
+        if len(pts) >= TIME_FACTOR_ITERATIONS:
+            raise PlanningError(f'time_factor {factor:g}: no eps found within '
+                                f'{TIME_FACTOR_ITERATIONS} plans (the last took '
+                                f'{pts[-1][2] / t_opt:.5g} x time-optimal)')
+        res = run(math.exp(0.5 * x))
         t_f = res if isinstance(res, float) else res[0].duration
-        if abs(t_f / (factor * t_opt) - 1) <= tol:
-            return x, slope, res, it + 1
         y = math.log(max(t_f / t_opt - 1.0, 1e-12)) - goal
-        pts.append((x, y))
-        if len(pts) >= 2 and pts[-1][0] != pts[-2][0]:
-            slope = (pts[-1][1] - pts[-2][1]) / (pts[-1][0] - pts[-2][0])
-        if y < 0 and (lo is None or x > lo[0]):
-            lo = (x, y)
-        if y > 0 and (hi is None or x < hi[0]):
-            hi = (x, y)
-        if lo is not None and hi is not None:
-            x = lo[0] - lo[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])       # regula falsi
-            if len(pts) >= 2 and pts[-2][1] * y > 0:                   # Illinois: no stall
-                x = 0.5 * (x + (lo[0] if y > 0 else hi[0]))
-            continue
-        if y < 0 and len(pts) >= 3 and slope < 0.01:
-            raise PlanningError(
-                f'time_factor {factor:g} is beyond the slowest optimum of this path: with '
-                f'gravity, holding the arm costs energy too, and at eps = {e:.3g} the motion '
-                f'takes {t_f / t_opt:.4g} x time-optimal, barely more than at smaller eps '
-                '(ask for a smaller time_factor)')
-        x = x - float(np.clip(y / max(slope, 0.1), -SPAN, SPAN))
-    raise PlanningError(f'time_factor {factor:g}: no eps found within '
-                        f'{TIME_FACTOR_ITERATIONS} plans (the last took {t_f / t_opt:.5g} x '
-                        'time-optimal)')
+        pts.append((x, y, t_f))
+        if abs(t_f / (factor * t_opt) - 1) <= tol:
+            raise _Found(x, res)
+        return y
+
+    try:
+        y = y_of(x)
+        while True:
+            lo = [p for p in pts if p[1] < 0]
+            hi = [p for p in pts if p[1] > 0]
+            if lo and hi:
+                a = max(lo, key=lambda p: p[0])
+                b = min(hi, key=lambda p: p[0])
+                brentq(y_of, a[0], b[0], xtol=1e-12, maxiter=TIME_FACTOR_ITERATIONS)
+                raise PlanningError(f'time_factor {factor:g}: the search stalled at eps = '
+                                    f'{math.exp(0.25 * (a[0] + b[0])):.6g}')
+            if len(pts) >= 2:
+                (x0, y0, _), (x1, y1, _) = pts[-2:]
+                slope = (y1 - y0) / (x1 - x0)
+            if y < 0 and len(pts) >= 3 and slope < 0.01:
+                raise _Beyond(
+                    f'time_factor {factor:g} is beyond the slowest optimum of this path: '
+                    f'with gravity, holding the arm costs energy too, and at eps = '
+                    f'{math.exp(0.5 * x):.3g} the motion takes {pts[-1][2] / t_opt:.4g} x '
+                    'time-optimal, barely more than at smaller eps (ask for a smaller '
+                    'time_factor)')
+            x = x - float(np.clip(y / max(slope, 0.1), -SPAN, SPAN))
+            y = y_of(x)
+    except _Found as found:
+        near = sorted(pts, key=lambda p: abs(p[0] - found.x))[:2]
+        if len(near) == 2 and near[0][0] != near[1][0]:
+            slope = (near[0][1] - near[1][1]) / (near[0][0] - near[1][0])
+        return found.x, slope, found.res, len(pts)
 
 
 class _Stages:
@@ -426,6 +479,8 @@ class Planner:
             notes.append(f'dropped {dropped} repeated waypoint(s) (each within {MIN_STEP:g} '
                          'of the waypoint before it)')
 
+        warm = {}      # multiple shooting's last solution: where a time_factor search restarts
+
         def solve(e):
             """(motion, method used, its diagnostics, its notes) at eps = e."""
             d, n = {}, []
@@ -436,13 +491,13 @@ class Planner:
                              'double: planned as the time-optimal problem (TOPP-RA)')
                 return topp, 'toppra', d, n
             if method == 'pmp':
-                motion, used = self._pmp(model, path, pd_e, e, topp, settings, deadline, d, n)
+                motion, used = self._pmp(pd_e, e, topp, settings, deadline, d, n, warm)
                 return motion, used, d, n
             return self._direct(pd_e, e, d, deadline, settings), 'direct', d, n
 
         if factor:
             eps, (motion, used, d, n) = self._for_time(solve, factor, topp, pd_e, notes,
-                                                       epsilon >= 0, diag)
+                                                       epsilon >= 0, diag, warm)
         else:
             motion, used, d, n = solve(eps)
         diag.update(d)
@@ -514,19 +569,21 @@ class Planner:
 
     # ----------------------------------------------------------- time factor
     @staticmethod
-    def _for_time(solve, factor, topp, pd, notes, eps_given, diag):
+    def _for_time(solve, factor, topp, pd, notes, eps_given, diag, warm):
         """
         eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
         solve(eps).
 
         t_f(eps) increases with eps. The search (_search) runs on y = log(t_f / t_opt - 1),
-        the log of the excess time, against x = log eps^2. First on a cheap motion, the
-        direct solution on TIME_FACTOR_GRID intervals of the plan's grid (its time is about
-        1e-3 off: close enough to start from), from the free motion's t_f =
-        (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the path's mean |m|,
-        over its length L); then with solve itself, from there. With gravity t_f(eps) is
-        bounded (holding the arm costs energy too): a factor beyond the slowest optimum is
-        refused.
+        the log of the excess time, against x = log eps^2, in three stages, each starting
+        where the one before ended: direct solutions on TIME_FACTOR_GRID intervals (their
+        time is about 1 % off), from the eps at which the TOPP-RA motion slowed down
+        uniformly by the factor would be optimal (_scaled_guess); direct solutions on the
+        seed grid of multiple shooting (about 5e-4 off), whose last one seeds the first
+        pmp plan; then solve itself, each pmp plan warm-started from the one before. With
+        gravity t_f(eps) is bounded (holding the arm costs energy too): a factor beyond
+        the slowest optimum is refused. Where no velocity limit binds (single shooting
+        first, no seed needed), the second stage is left out.
         """
         t_opt = topp.duration
         if eps_given:
@@ -535,20 +592,26 @@ class Planner:
         if factor == 1.0:
             notes.append('time_factor 1: the time-optimal plan')
             return 0.0, solve(0.0)
-        mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
-        x = math.log((factor * t_opt) ** 4 / (36.0 * mbar ** 2 * pd.length ** 2))
-        nodes = pmp.ladder.seed_nodes(pd, TIME_FACTOR_GRID)
+        x, slope, cheap = _scaled_guess(topp, pd, factor), 1.0, 0
+        stages = [(TIME_FACTOR_GRID, TIME_FACTOR_COARSE)]
+        if pmp.seed_arcs(pd, topp):     # multiple shooting will need a seed: search on its grid
+            stages.append((pmp.ladder.SEED_INTERVALS, TIME_FACTOR_TOLERANCE))
+        for n, tol in stages:
+            nodes = pmp.ladder.seed_nodes(pd, n)
+            last = []
 
-        def coarse(e):
-            return solve_direct(pd, e, nodes=nodes)
-        slope, cheap = 1.0, 0
-        try:
-            x, slope, _, cheap = _search(lambda e: coarse(e).duration, x, slope, factor,
-                                         t_opt, TIME_FACTOR_COARSE)
-        except DirectFailure:
-            pass
-        x, _, res, plans = _search(solve, x, slope, factor, t_opt,
-                                   TIME_FACTOR_TOLERANCE)
+            def coarse(e):
+                last[:] = [e, solve_direct(pd, e, nodes=nodes)]
+                return last[1].duration
+            try:
+                x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol)
+                cheap += k
+            except (DirectFailure, _Beyond) as exc:
+                if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
+                    raise
+        if last:                  # the seed of multiple shooting at the eps of the first plan
+            warm['seed'] = tuple(last)
+        x, _, res, plans = _search(solve, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
         e = math.exp(0.5 * x)
         diag['time_factor_solves'] = plans
         notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
@@ -557,11 +620,14 @@ class Planner:
         return e, res
 
     # ---------------------------------------------------------------- methods
-    def _pmp(self, model, path, pd, eps, topp, settings, deadline, diag, notes):
+    def _pmp(self, pd, eps, topp, settings, deadline, diag, notes, warm):
         """
         The PMP ladder (te_planner.pmp.ladder: single shooting, multiple shooting from a
         coarse direct seed with its velocity arcs, velocity arcs phase by phase,
-        continuation); direct when every rung fails.
+        continuation); direct when every rung fails. warm: a dict whose 'state' is the
+        last pmp solution on this path (kept there for the next call, to start from) and
+        whose 'seed' (eps, direct solution on the seed grid) seeds multiple shooting at
+        that eps.
 
         The TOPP-RA profile is pointwise the fastest feasible one, so if it stays below
         every velocity limit, so does the optimum, and the rungs that cannot ride a
@@ -570,7 +636,9 @@ class Planner:
         problem = pmp.Problem(pd, eps ** 2, topp.duration,
                               velocity_limited=bool(pmp.seed_arcs(pd, topp)),
                               n_steps=settings.pmp_steps, deadline=deadline,
-                              tol=settings.tolerance)
+                              tol=settings.tolerance, warm=warm.get('state'))
+        if warm.get('seed', (None,))[0] == eps:      # the time_factor search's direct solution
+            problem.use_seed(warm.pop('seed')[1])
         try:
             sol = pmp.solve(problem)
         except pmp.PlanningTimeout:
@@ -583,6 +651,7 @@ class Planner:
         if sol.failed:
             notes.append('before it: ' + '; '.join(sol.failed))
         diag['seed_time'] = problem.seed_time
+        warm['state'] = sol
         diag.update(shooting=sol.method, shooting_residual=sol.residual,
                     max_abs_H=sol.max_abs_H, shots=sol.shots, arcs=sol.arcs(),
                     lam1=sol.lam1, lam2=sol.lam2, continuation=sol.continuation)

@@ -29,7 +29,9 @@ class Problem:
     velocity_limited: whether the time-optimal motion reaches a velocity limit (then the
     optimum may ride one, which single shooting cannot); n_steps: RK4 steps over the
     motion (shorter where the error control asks); deadline: time.monotonic() value
-    after which PlanningTimeout is raised; tol: accepted relative residual.
+    after which PlanningTimeout is raised; tol: accepted relative residual; warm: a
+    solution of the same path at a nearby eps, to start from (single shooting from its
+    lam1, multiple shooting from its state before a seed).
     """
 
     pd: object
@@ -40,6 +42,7 @@ class Problem:
     deadline: float = None
     tol: float = 1e-6
     seed_time: float = 0.0      # [s] spent on the seed
+    warm: object = None         # a PmpSolution of the same path at a nearby eps, or None
     _seed: dict = field(default_factory=dict)
 
     def seed(self):
@@ -55,8 +58,13 @@ class Problem:
                 raise PmpFailure(f'the seed: {exc}') from None
             finally:
                 self.seed_time += time.perf_counter() - start
-            self._seed.update(guess=guess, arcs=seed_arcs(self.pd, guess))
+            self.use_seed(guess)
         return self._seed['guess'], self._seed['arcs']
+
+    def use_seed(self, guess):
+        """Take guess, a direct solution on seed_nodes(pd, SEED_INTERVALS) at this eps, as
+        the seed."""
+        self._seed.update(guess=guess, arcs=seed_arcs(self.pd, guess))
 
     @property
     def t_guess(self):
@@ -71,10 +79,23 @@ def seed_nodes(pd, n):
 
 
 def _single(p):
+    w = p.warm
+    if w is not None and w.method == 'single shooting':
+        # lam1 scales roughly like eps^(1/2) for a free motion (single.continuation)
+        return single.shoot(p.pd, p.eps2, w.duration, p.n_steps, p.deadline, p.tol,
+                            w.lam1 * (p.eps2 / w.motion.eps2) ** 0.25)
     return single.shoot(p.pd, p.eps2, p.t_guess, p.n_steps, p.deadline, p.tol)
 
 
 def _multiple(p):
+    if p.warm is not None and p.warm.restart is not None:
+        try:
+            sol = multiple.resolve(p.pd, p.eps2, p.warm.restart, p.n_steps, p.deadline,
+                                   p.tol)
+            if velocity_excess(p.pd, sol.motion, p.tol) is None:
+                return sol
+        except PmpFailure:
+            pass                    # from the seed, as without a warm start
     guess, arcs = p.seed()
     return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
 

@@ -36,6 +36,7 @@ the path's inertia is low, so a segment must be short there.
 
 import time
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
@@ -51,6 +52,7 @@ FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
 _KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT}
 _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
+CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
 
 
 class _Seed:
@@ -310,6 +312,11 @@ def _split(pd, seed, nodes, bad):
     return _with_meeting(pd, sorted(new))
 
 
+def lam2_scale(pd, eps2, u_scale):
+    """The scale of lam2: 2 eps^2 |m|^2 u_scale with the path's mean |m|^2."""
+    return 2.0 * eps2 * float(np.mean(np.sum(pd.m ** 2, axis=1))) * u_scale
+
+
 def _initial(prob, seed):
     """
     Unknowns, their scales and the residual scales from the seed: a junction's lam2 is the
@@ -320,7 +327,7 @@ def _initial(prob, seed):
     pd, eps2 = prob.pd, prob.eps2
     Z, zscale, rscale = np.zeros(prob.nz), np.ones(prob.nz), np.ones(prob.nz)
     us = seed.u_scale
-    ls = 2.0 * eps2 * float(np.mean(np.sum(pd.m ** 2, axis=1))) * us
+    ls = lam2_scale(pd, eps2, us)
     for i, (s, kind, j) in enumerate(prob.nodes[:-1], start=1):
         c, _ = prob.cols[i - 1]
         if kind == FIXED:
@@ -371,37 +378,53 @@ def _end_lam1(prob, Z, col, seg, sd_target):
     raise PmpFailure("no lam1 brings an end segment to the seed's speed")
 
 
-def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25):
-    """Damped Newton on the junction conditions; returns (Z, J, arrivals, merit)."""
+def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
+    """
+    Damped Newton on the junction conditions; returns (Z, J, arrivals, merit). A given J
+    serves the first step; with chord, every step while the merit falls by at least
+    CHORD_RATE a step (a Jacobian costs two shots of each segment per unknown).
+    """
     R, out = prob.residual(Z)
     if R is None:
         raise PmpFailure('a segment of the starting guess does not reach its end')
+    last = None
     for it in range(max_iter):
         merit = float(np.max(np.abs(R / rscale)))
         if merit < tol:
             return Z, J, out, merit
-        if J is None or it > 0:
+        stale = J is not None and (it == 0 or (chord and merit < CHORD_RATE * last))
+        last = merit
+        if not stale:
             J = prob.jacobian(Z, out, R, zscale)
-        with warnings.catch_warnings():
-            warnings.simplefilter('error', MatrixRankWarning)
-            try:
-                step = spsolve(J, -R)
-            except MatrixRankWarning:
-                step = np.full(len(R), np.nan)
-        if not np.all(np.isfinite(step)):
-            raise PmpFailure(f'singular Newton system at iteration {it} (merit {merit:.2e})')
-        norm0 = np.linalg.norm(R / rscale)
-        alpha = 1.0
-        for _ in range(12):
-            Rn, out_n = prob.residual(Z + alpha * step)
-            if Rn is not None and np.linalg.norm(Rn / rscale) < norm0 * (1.0 - 1e-4 * alpha):
-                break
-            alpha *= 0.5
-        else:
+        step = _descent(prob, Z, R, J, rscale)
+        if step is None and stale:           # the kept Jacobian no longer serves: a new one
+            J = prob.jacobian(Z, out, R, zscale)
+            step = _descent(prob, Z, R, J, rscale)
+        if step is None:
             raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
                              f'{merit:.2e})')
-        Z, R, out = Z + alpha * step, Rn, out_n
+        Z, R, out = step
     raise PmpFailure(f'no convergence in {max_iter} Newton iterations')
+
+
+def _descent(prob, Z, R, J, rscale):
+    """(Z, R, arrivals) after a damped Newton step on J that lowers |R / rscale|, or None."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', MatrixRankWarning)
+        try:
+            step = spsolve(J, -R)
+        except MatrixRankWarning:
+            return None
+    if not np.all(np.isfinite(step)):
+        return None
+    norm0 = np.linalg.norm(R / rscale)
+    alpha = 1.0
+    for _ in range(12):
+        Rn, out_n = prob.residual(Z + alpha * step)
+        if Rn is not None and np.linalg.norm(Rn / rscale) < norm0 * (1.0 - 1e-4 * alpha):
+            return Z + alpha * step, Rn, out_n
+        alpha *= 0.5
+    return None
 
 
 def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6,
@@ -466,18 +489,68 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     Z, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
     prob.dt = T / n_steps
     Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
-    strict = prob.shoot(prob.arrays(Z), soft=False)
-    if not np.all(prob.reached(strict)) or not np.allclose(strict, out, rtol=1e-9, atol=0):
-        raise PmpFailure('the converged motion leaves the admissible region (above the '
-                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
-    sol = _assemble(prob, Z, out, seed, merit)
+    ls = lam2_scale(pd, eps2, seed.u_scale)
+    warm = Warm(nodes=nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
+                lam2_r=rscale == ls, T=T, eps2=eps2, u_scale=seed.u_scale)
+    sol = _finish(prob, Z, out, merit, warm)
     over = velocity_excess(pd, sol.motion, tol)
     if over is not None:
         raise _Excess(*over)
     return sol
 
 
-def _assemble(prob, Z, out, seed, merit):
+@dataclass
+class Warm:
+    """
+    A converged multiple-shooting solution, to start the same path at another eps from:
+    its junctions, unknowns, Jacobian and scales (lam2_z, lam2_r: the unknowns and
+    residual rows scaled like lam2, that is with eps^2), the seed's duration T and
+    largest control u_scale.
+    """
+
+    nodes: list
+    Z: np.ndarray
+    J: object
+    zscale: np.ndarray
+    rscale: np.ndarray
+    lam2_z: np.ndarray
+    lam2_r: np.ndarray
+    T: float
+    eps2: float
+    u_scale: float
+
+
+def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
+    """
+    The optimum at eps2 from ``warm``, the solution of the same path at a nearby eps: the
+    same junctions, its unknowns (lam2 scaled with eps^2) and chord Newton on its Jacobian
+    (what the time_factor search needs between its plans). PmpFailure where that does not
+    converge to an admissible motion; the velocity limits are the caller's to check.
+    """
+    k = eps2 / warm.eps2
+    prob = _Problem(pd, pd.reversed(), eps2, warm.nodes, warm.T / n_steps, 3 * n_steps + 100,
+                    deadline)
+    zscale = np.where(warm.lam2_z, k * warm.zscale, warm.zscale)
+    rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
+    Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
+    Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=warm.J, chord=True)
+    again = Warm(**{**warm.__dict__, 'Z': Z, 'J': J, 'zscale': zscale, 'rscale': rscale,
+                    'eps2': eps2})
+    return _finish(prob, Z, out, merit, again)
+
+
+def _finish(prob, Z, out, merit, warm):
+    """The solution at the converged Z, once its shots hold without SOFT mode."""
+    strict = prob.shoot(prob.arrays(Z), soft=False)
+    if not np.all(prob.reached(strict)) or not np.allclose(strict, out, rtol=1e-9, atol=0):
+        raise PmpFailure('the converged motion leaves the admissible region (above the '
+                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
+    sol = _assemble(prob, Z, out, warm.u_scale, merit)
+    sol.restart = warm
+    return sol
+
+
+def _assemble(prob, Z, out, u_scale, merit):
     """Record every segment of the converged solution, check its multipliers and join it."""
     pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
@@ -492,7 +565,7 @@ def _assemble(prob, Z, out, seed, merit):
         t, y, dy, u, arc, H = recorded(res, rec)
         hmax = max(hmax, float(np.max(np.abs(H))))
         if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY):
-            _check_multiplier(pd, eps2, y, joint, seed.u_scale)
+            _check_multiplier(pd, eps2, y, joint, u_scale)
         if kind == K.SEG_ENTRY:
             eta = out[i - 1][5] - l2           # lam2 before the entry - lam2 after
             if eta < -1e-9 * (abs(l2) + abs(out[i - 1][5])):

@@ -1,0 +1,78 @@
+"""
+time_factor requests in the core (Planner.plan): the motion takes factor x the
+time-optimal time, the eps found reproduces the plan, its cost is the converged direct
+optimum at that eps, and a factor beyond the slowest optimum (gravity) is refused only
+where the slowest direct motion is indeed faster than asked for.
+"""
+
+import numpy as np
+import pytest
+
+from te_planner.direct import solve_direct
+from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
+from te_planner.model import RobotModel, example_robot_urdf
+from te_planner.path import JointPath
+from te_planner.path_dynamics import compute_path_dynamics
+from te_planner.planner import Planner
+
+from conftest import ARM_PATHS, direct_converged
+
+FACTORS = (1.05, 1.15, 1.5)
+# eps where t_f(eps) has levelled off on the Panda's paths (0.3 % apart; the conic solver
+# fails at eps = 100, the largest a request may ask for)
+SLOW_EPS = (1.0, 10.0)
+
+
+@pytest.fixture(scope='module')
+def panda():
+    model = RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
+    return model.subset(model.joint_names[:7])
+
+
+def _cases(panda):
+    yield 'arm bend', RobotModel.builtin(), ARM_PATHS['bend']
+    yield 'arm s-curve', RobotModel.builtin(), ARM_PATHS['s_curve']
+    for k in (5, 10):
+        yield f'panda {k} wp', panda, random_walk_waypoints(panda, panda.joint_names, k, seed=k)
+    yield 'panda sine', panda, panda_sine_waypoints(panda)
+
+
+def test_time_factor_plans(panda):
+    answered, refused = [], []
+    for label, model, w in _cases(panda):
+        planner = Planner(model)
+        names = model.joint_names
+        for f in FACTORS:
+            r = planner.plan(names, w, -1.0, 'pmp', time_factor=f)
+            assert 'internal error' not in r.message, (label, f, r.message)
+            if not r.success:
+                # refused: the slowest optima (large eps, where t_f(eps) levels off) are
+                # faster than asked for
+                assert 'beyond the slowest optimum' in r.message, (label, f, r.message)
+                path = JointPath(w)
+                pd = compute_path_dynamics(model, path, path.grid(1000))
+                slowest = max(solve_direct(pd, e).duration for e in SLOW_EPS)
+                topp = planner.plan(names, w, 0.0, 'toppra')
+                assert slowest < f * topp.motion_time, (label, f)
+                refused.append((label, f))
+                continue
+            assert abs(r.motion_time / (f * r.time_optimal_time) - 1) < 1e-3, (label, f)
+            again = planner.plan(names, w, r.epsilon, r.method)
+            assert again.method == r.method
+            assert again.motion_time == pytest.approx(r.motion_time, rel=1e-6), (label, f)
+            assert again.cost == pytest.approx(r.cost, rel=1e-6), (label, f)
+            if r.method == 'pmp':
+                _, limit, _ = direct_converged(model, w, r.epsilon ** 2)
+                assert abs(r.cost / limit - 1) < 1e-4, (label, f, r.cost, limit)
+            answered.append((label, f, r.method))
+    # the built-in arm has no gravity: every factor is reachable there
+    assert all(label.startswith('panda') for label, _ in refused), refused
+    assert sum(m == 'pmp' for _, _, m in answered) >= 8, answered
+
+
+def test_time_factor_one_is_time_optimal(arm):
+    w = ARM_PATHS['bend']
+    r = Planner(arm).plan(arm.joint_names, w, 0.3, 'pmp', time_factor=1.0)
+    assert r.success and r.method == 'toppra' and r.epsilon == 0.0, r.message
+    assert r.motion_time == r.time_optimal_time
+    np.testing.assert_allclose(r.cost, r.motion_time)

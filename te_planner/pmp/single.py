@@ -17,24 +17,45 @@ from .common import (PmpFailure, PmpSolution, bracket, end_miss, end_residual,
 
 
 class _Shooter:
-    """Miss function of lam1(0) at fixed eps^2 and step; counts shots."""
+    """
+    Miss function of lam1(0) at fixed eps^2 and step; counts shots and remembers them
+    (bracketing, Brent's method and the secant steps evaluate some lam1 twice), each
+    recorded if record is set.
+    """
 
-    def __init__(self, pd, eps2, lam2, dt, max_steps, deadline):
+    def __init__(self, pd, eps2, lam2, dt, max_steps, deadline, record=False):
         self.pd, self.eps2, self.lam2 = pd, eps2, lam2
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
+        self.record = record
         self.shots = 0
         self.last = None
+        self.seen = {}            # lam1 -> (miss, kernel result, recording)
 
-    def run(self, lam1, record=False):
-        self.shots += 1
-        out, rec = integrate(self.pd, self.eps2, self.pd.length, (0.0, 0.0, lam1, self.lam2),
-                             self.dt, self.max_steps, self.deadline, record)
-        self.last = out
-        return out, rec
+    def run(self, lam1):
+        """(kernel result, recording or None) of the shot from lam1."""
+        if lam1 not in self.seen:
+            self.shots += 1
+            out, rec = integrate(self.pd, self.eps2, self.pd.length,
+                                 (0.0, 0.0, lam1, self.lam2), self.dt, self.max_steps,
+                                 self.deadline, self.record)
+            self.seen[lam1] = (end_miss(out, self.pd.length, f'the shot from lam1 = '
+                                        f'{lam1:.6g}'), out, rec)
+        self.last = self.seen[lam1][1]
+        return self.seen[lam1][1:]
 
     def miss(self, lam1):
-        out, _ = self.run(lam1)
-        return end_miss(out, self.pd.length, f'the shot from lam1 = {lam1:.6g}')
+        self.run(lam1)
+        return self.seen[lam1][0]
+
+    def slope(self, x):
+        """d miss / d lam1 near x from the two evaluations nearest to it on one branch of
+        the miss function (stopping early, or passing the end), or None."""
+        pts = sorted(((abs(k - x), k, v[0]) for k, v in self.seen.items()))
+        for sign in (np.sign(pts[0][2]), -np.sign(pts[0][2])):
+            side = [(k, f) for _, k, f in pts if np.sign(f) == sign][:2]
+            if len(side) == 2 and side[0][0] != side[1][0]:
+                return (side[0][1] - side[1][1]) / (side[0][0] - side[1][0])
+        return None
 
 
 def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
@@ -52,16 +73,23 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
     a, b = bracket(shooter.miss, lam1_guess, 0.1 * abs(lam1_guess) + 1e-12)
     lam1 = brentq(shooter.miss, a, b, xtol=1e-7 * max(1.0, abs(a)), rtol=1e-7, maxiter=200) \
         if a != b else a
+    shooter.run(lam1)
     t_f = shooter.last[2]
+    slope = shooter.slope(lam1)
     shots = shooter.shots
     dt = t_f / n_steps
-    shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(3 * n_steps) + 100, deadline=deadline)
-    # the fine root: secant steps from the coarse one (the miss function is smooth there:
-    # a few shots); where they do not reach the tolerance, bracketing and Brent's method
+    shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(3 * n_steps) + 100, deadline=deadline,
+                       record=True)
+    # the fine root: secant steps from the coarse one, the first with the coarse pass's
+    # slope (the miss function is smooth there: a few shots); where they do not reach the
+    # tolerance, bracketing and Brent's method
     best = None
-    root = _secant(shooter.miss, lam1, lam1 * (1 + 1e-6) + 1e-12, 0.1 * tol ** 2)
+    f0 = shooter.miss(lam1)
+    x1 = lam1 - f0 / slope if slope else lam1 * (1 + 1e-6) + 1e-12
+    root = _secant(shooter.miss, lam1, x1 if x1 != lam1 else lam1 * (1 + 1e-6) + 1e-12,
+                   0.1 * tol ** 2)
     if root is not None:
-        out, rec = shooter.run(root, record=True)
+        out, rec = shooter.run(root)
         res = end_residual(out[3], out[4], out[2], pd.length)
         if res <= tol:
             best = (res, root, out, rec)
@@ -71,7 +99,7 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
                       maxiter=300) if a != b else a
         # choose whichever bracket end leaves the smaller residual
         for cand in (lam1, a, b):
-            out, rec = shooter.run(cand, record=True)
+            out, rec = shooter.run(cand)
             res = end_residual(out[3], out[4], out[2], pd.length)
             if best is None or res < best[0]:
                 best = (res, cand, out, rec)

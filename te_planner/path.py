@@ -71,3 +71,63 @@ class JointPath:
         grid = np.unique(np.concatenate(pts + [self.knots]))
         grid[0], grid[-1] = 0.0, L
         return grid
+
+
+# a waypoint where the chords before and after it point in opposite directions (their
+# cosine within this of -1: a reversal up to rounding) is where the path turns straight back
+REVERSAL_TOLERANCE = 1e-9
+
+
+def reversals(waypoints):
+    """
+    Indices k (0 < k < K-1) of the waypoints where the path turns straight back: the chord
+    to the next waypoint points opposite to the chord from the one before (A, B, A; a
+    there-and-back list). A spline through such a waypoint either has a cusp there (its
+    tangent vanishes for every joint, the path dynamics are singular) or overshoots it;
+    the arm must stop there either way, so the path is split there (JoinedPath).
+    """
+    w = np.asarray(waypoints, dtype=float)
+    d = np.diff(w, axis=0)
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    cos = np.sum(d[:-1] * d[1:], axis=1)
+    return [int(k) + 1 for k in np.flatnonzero(cos <= -1.0 + REVERSAL_TOLERANCE)]
+
+
+class JointPaths:
+    """
+    Paths end to end, each from where the one before ends (the pieces of a path split at
+    its reversals), as one path in s: piece k runs over s in [offsets[k], offsets[k+1]].
+    At a junction the next piece's derivatives are taken (a motion is at rest there and
+    leaves along the next piece).
+    """
+
+    def __init__(self, paths):
+        self.paths = list(paths)
+        self.offsets = np.concatenate([[0.0], np.cumsum([p.length for p in self.paths])])
+        self.length = float(self.offsets[-1])
+        self.n = self.paths[0].n
+        self.waypoints = np.concatenate([self.paths[0].waypoints] +
+                                        [p.waypoints[1:] for p in self.paths[1:]])
+        self.knots = np.concatenate([self.paths[0].knots] +
+                                    [o + p.knots[1:] for o, p in zip(self.offsets[1:],
+                                                                     self.paths[1:])])
+
+    def piece_of(self, s):
+        """Index of the piece each s is on (the next one at a junction)."""
+        return np.clip(np.searchsorted(self.offsets, s, side='right') - 1, 0,
+                       len(self.paths) - 1)
+
+    def __call__(self, s, order=0):
+        scalar = np.ndim(s) == 0
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        k = self.piece_of(s)
+        out = np.empty((len(s), self.n))
+        for i in np.unique(k):
+            on = k == i
+            out[on] = self.paths[i](s[on] - self.offsets[i], order)
+        return out[0] if scalar else out
+
+    def segment_of(self, s):
+        """Index of the waypoint segment that contains s (over all pieces)."""
+        return int(np.clip(np.searchsorted(self.knots, s, side='right') - 1, 0,
+                           len(self.knots) - 2))

@@ -27,10 +27,10 @@ from scipy.optimize import brentq
 from .baseline import solve_time_optimal
 from .direct import DirectFailure, solve_direct
 from .model import ModelError
-from .path import JointPath
+from .path import JointPath, JointPaths, reversals
 from .path_dynamics import compute_path_dynamics
 from . import pmp
-from .sampling import check_samples, sample_trajectory
+from .sampling import JoinedMotion, check_samples, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
@@ -281,6 +281,59 @@ def _search(run, x, slope, factor, t_opt, tol):
         return found.x, slope, found.res, len(pts)
 
 
+@dataclass
+class _Piece:
+    """
+    The motion along one path (the whole request's, or a piece between reversals): the
+    path, its dynamics (pd_e: with the energy weights), the TOPP-RA motion, the motion, the
+    method that answered, its eps, diagnostics and notes for the message.
+    """
+
+    path: object
+    pd: object
+    pd_e: object
+    topp: object
+    motion: object
+    used: str
+    eps: float
+    diag: dict
+    notes: list
+
+
+def _joined(pieces, ends, model):
+    """
+    The pieces of a path split at its reversals as one _Piece (ends: the request's
+    waypoint index at each piece's start and at the last one's end): the paths and
+    motions end to end; the method is pmp or toppra where every piece's is, else direct
+    (the method of each piece is in the notes); the diagnostics of each piece under
+    'pieces'.
+    """
+    path = JointPaths([p.path for p in pieces])
+    motion = JoinedMotion([p.motion for p in pieces], path.offsets, [p.pd_e for p in pieces])
+    topp = JoinedMotion([p.topp for p in pieces], path.offsets, [p.pd for p in pieces])
+    used = {p.used for p in pieces}
+    used = used.pop() if len(used) == 1 else 'direct'
+    notes = []
+    for k, p in enumerate(pieces):
+        what = '; '.join([p.used] + _shooting_summary(p.diag, model) + p.notes)
+        notes.append(f'waypoints {ends[k]} to {ends[k + 1]}: {what}')
+    diag = {'pieces': [p.diag for p in pieces],
+            'grid_intervals': sum(p.diag['grid_intervals'] for p in pieces)}
+    return _Piece(path, None, None, topp, motion, used, pieces[0].eps, diag, notes)
+
+
+def _shooting_summary(diag, model):
+    """The message's lines on a pmp answer: its strategy, residual and arcs (none for
+    other methods)."""
+    if 'shooting_residual' not in diag:
+        return []
+    return [f'{diag["shooting"]}: residual {diag["shooting_residual"]:.1e}, '
+            f'max|H| {diag["max_abs_H"]:.1e}, {diag["shots"]} shots',
+            'arcs ' + ', '.join(
+                f'{a}{f" ({model.joint_names[j]})" if j >= 0 else ""} [{s0:.3f}, {s1:.3f}]'
+                for a, s0, s1, j in diag['arcs'])]
+
+
 class _Stages:
     """Wall time [s] of the stages of one plan, for the diagnostics."""
 
@@ -459,53 +512,42 @@ class Planner:
         deadline = Deadline(start + settings.planning_timeout if settings.planning_timeout > 0
                             else math.inf, cancel)
         clock = _Stages()
-        path = JointPath(W)
-        pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
-        clock.mark('path dynamics')
-        _check_deadline(deadline, settings, 'the path dynamics')
-        self._check_feasible(model, path, pd, kept)
-        topp = solve_time_optimal(path, pd)
-        clock.mark('toppra')
-        _check_deadline(deadline, settings, 'the time-optimal baseline')
-        if topp is None:
-            raise PlanningError('no motion along this path respects the torque and velocity '
-                                'limits (TOPP-RA: not controllable)')
-        # with energy weights the time-energy problem is solved in torques scaled by sqrt(w)
-        pd_e = pd if weights is None else pd.weighted(weights)
-        diag = {'dropped_duplicate_waypoints': dropped, 'grid_intervals': len(pd.s) - 1,
-                'energy_weights': None if weights is None else weights.tolist()}
         notes = []
         if dropped:
             notes.append(f'dropped {dropped} repeated waypoint(s) (each within {MIN_STEP:g} '
                          'of the waypoint before it)')
-
-        warm = {}      # multiple shooting's last solution: where a time_factor search restarts
-
-        def solve(e):
-            """(motion, method used, its diagnostics, its notes) at eps = e."""
-            d, n = {}, []
-            if e ** 2 < np.finfo(float).tiny or method == 'toppra':
-                if method != 'toppra':
-                    n.append('eps = 0: time-optimal (TOPP-RA)' if e == 0 else
-                             f'eps = {e:g} gives eps^2 = {e ** 2:g}, below the smallest normal '
-                             'double: planned as the time-optimal problem (TOPP-RA)')
-                return topp, 'toppra', d, n
-            if method == 'pmp':
-                motion, used = self._pmp(pd_e, e, topp, settings, deadline, d, n, warm)
-                return motion, used, d, n
-            return self._direct(pd_e, e, d, deadline, settings), 'direct', d, n
-
-        if factor:
-            eps, (motion, used, d, n) = self._for_time(solve, factor, topp, pd_e, notes,
-                                                       epsilon >= 0, diag, warm)
+        cuts = reversals(W)
+        if cuts and factor:
+            raise PlanningError(
+                f'time_factor {factor:g} on a path that turns straight back (at waypoint(s) '
+                f'{", ".join(str(kept[k]) for k in cuts)}) is not supported: ask for an '
+                'epsilon instead')
+        ends = [0] + cuts + [len(W) - 1]
+        pieces = []
+        for a, b in zip(ends[:-1], ends[1:]):
+            try:
+                pieces.append(self._piece(model, W[a:b + 1], kept[a:b + 1], eps, method,
+                                          settings, deadline, clock, factor, weights,
+                                          epsilon >= 0))
+            except PlanningError as exc:
+                if not cuts:
+                    raise
+                raise PlanningError(f'waypoints {kept[a]} to {kept[b]} (the path turns back '
+                                    f'at waypoint(s) {", ".join(str(kept[k]) for k in cuts)} '
+                                    f'and is planned in pieces, at rest there): {exc}') from None
+        if cuts:
+            p = _joined(pieces, [kept[k] for k in ends], model)
+            notes.append(f'the path turns straight back at waypoint(s) '
+                         f'{", ".join(str(kept[k]) for k in cuts)}: the arm stops there (a '
+                         f'spline through a reversal has a cusp or overshoots it), and the '
+                         f'{len(pieces)} pieces between are planned each from rest to rest')
         else:
-            motion, used, d, n = solve(eps)
-        diag.update(d)
-        notes += n
-        clock.mark(used)
-        if 'seed_time' in diag:   # the seed of multiple shooting, part of that stage's time
-            clock.times['seed'] = diag.pop('seed_time')
-            clock.times[used] -= clock.times['seed']
+            p = pieces[0]
+        path, pd, pd_e, topp, motion, used, eps, diag = (
+            p.path, p.pd, p.pd_e, p.topp, p.motion, p.used, p.eps, p.diag)
+        notes += p.notes
+        diag.update(dropped_duplicate_waypoints=dropped,
+                    energy_weights=None if weights is None else weights.tolist())
         energy = motion.energy(pd_e)
         eps_used = 0.0 if used == 'toppra' else eps
         points = motion.duration / settings.sample_period + 2     # at most, before sampling
@@ -551,21 +593,66 @@ class Planner:
             # sdd, so on torque-bound arcs its time is first-order accurate and above the
             # time optimum: a plan near the time optimum can be faster than it
             msg = [f'{used}: t_f = {_fmt(t_f)} s (at the time-optimal time to the accuracy of '
-                   f'the time-optimal baseline: TOPP-RA on {len(pd.s) - 1} grid intervals, '
-                   f'{_fmt(topp.duration)} s, errs above the time optimum by the '
+                   f'the time-optimal baseline: TOPP-RA on {diag["grid_intervals"]} grid '
+                   f'intervals, {_fmt(topp.duration)} s, errs above the time optimum by the '
                    f'{100 * -gap:.2f} % it is slower than this plan)']
-        if 'shooting_residual' in diag:
-            msg.append(f'{diag["shooting"]}: residual {diag["shooting_residual"]:.1e}, '
-                       f'max|H| {diag["max_abs_H"]:.1e}, {diag["shots"]} shots')
-            msg.append('arcs ' + ', '.join(
-                f'{a}{f" ({model.joint_names[j]})" if j >= 0 else ""} [{s0:.3f}, {s1:.3f}]'
-                for a, s0, s1, j in diag['arcs']))
+        msg += _shooting_summary(diag, model)
         msg += notes
         return PlanResult(success=True, message='; '.join(msg), method=used, epsilon=eps_used,
                           motion_time=t_f, energy=energy, cost=t_f + eps_used ** 2 * energy,
                           time_optimal_time=topp.duration, joint_names=list(model.joint_names),
                           trajectory=traj, motion=motion, time_optimal_motion=topp, path=path,
                           path_dynamics=pd, diagnostics=diag)
+
+    def _piece(self, model, W, kept, eps, method, settings, deadline, clock, factor, weights,
+               eps_given):
+        """
+        The motion along the path through waypoints W (kept: their indices in the request):
+        path dynamics, feasibility, the TOPP-RA baseline, then the method asked for (at
+        eps, or at the eps of the time factor). Returns a _Piece.
+        """
+        path = JointPath(W)
+        pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
+        clock.mark('path dynamics')
+        _check_deadline(deadline, settings, 'the path dynamics')
+        self._check_feasible(model, path, pd, kept)
+        topp = solve_time_optimal(path, pd)
+        clock.mark('toppra')
+        _check_deadline(deadline, settings, 'the time-optimal baseline')
+        if topp is None:
+            raise PlanningError('no motion along this path respects the torque and velocity '
+                                'limits (TOPP-RA: not controllable)')
+        # with energy weights the time-energy problem is solved in torques scaled by sqrt(w)
+        pd_e = pd if weights is None else pd.weighted(weights)
+        diag = {'grid_intervals': len(pd.s) - 1}
+        notes = []
+        warm = {}      # multiple shooting's last solution: where a time_factor search restarts
+
+        def solve(e):
+            """(motion, method used, its diagnostics, its notes) at eps = e."""
+            d, n = {}, []
+            if e ** 2 < np.finfo(float).tiny or method == 'toppra':
+                if method != 'toppra':
+                    n.append('eps = 0: time-optimal (TOPP-RA)' if e == 0 else
+                             f'eps = {e:g} gives eps^2 = {e ** 2:g}, below the smallest normal '
+                             'double: planned as the time-optimal problem (TOPP-RA)')
+                return topp, 'toppra', d, n
+            if method == 'pmp':
+                motion, used = self._pmp(pd_e, e, topp, settings, deadline, d, n, warm)
+                return motion, used, d, n
+            return self._direct(pd_e, e, d, deadline, settings), 'direct', d, n
+
+        if factor:
+            eps, (motion, used, d, n) = self._for_time(solve, factor, topp, pd_e, notes,
+                                                       eps_given, diag, warm)
+        else:
+            motion, used, d, n = solve(eps)
+        diag.update(d)
+        clock.mark(used)
+        if 'seed_time' in diag:   # the seed of multiple shooting, part of that stage's time
+            clock.times['seed'] = clock.times.get('seed', 0.0) + diag['seed_time']
+            clock.times[used] -= diag.pop('seed_time')
+        return _Piece(path, pd, pd_e, topp, motion, used, eps, diag, notes + n)
 
     # ----------------------------------------------------------- time factor
     @staticmethod

@@ -69,6 +69,45 @@ class GridMotion:
         return float(np.sum(self.dt[:, None] * _GL_W[None, :] * e))
 
 
+class JoinedMotion:
+    """
+    Motions end to end along the pieces of a JointPaths, each from rest to rest: piece k
+    starts at time starts[k] and runs over path parameters [offsets[k], offsets[k+1]].
+    At a junction (at rest) the next piece's state is taken, as JointPaths takes the next
+    piece's derivatives; before it, s stays below the junction (a piece's s rounded up
+    onto the junction would take the next piece's direction, the reverse of its own).
+    pds: each piece's path dynamics, for its energy.
+    """
+
+    def __init__(self, motions, offsets, pds):
+        self.motions, self.pds = list(motions), list(pds)
+        self.offsets = np.asarray(offsets, dtype=float)
+        self._below = np.nextafter(self.offsets[1:], -np.inf)
+        self._below[-1] = self.offsets[-1]
+        self.starts = np.concatenate([[0.0], np.cumsum([m.duration for m in self.motions])])
+
+    @property
+    def duration(self):
+        return float(self.starts[-1])
+
+    def state(self, t):
+        """(s, sd, sdd) at times t (K,)."""
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        k = np.clip(np.searchsorted(self.starts, t, side='right') - 1, 0,
+                    len(self.motions) - 1)
+        s, sd, sdd = (np.empty(len(t)) for _ in range(3))
+        for i in np.unique(k):
+            on = k == i
+            si, sdi, sddi = self.motions[i].state(t[on] - self.starts[i])
+            s[on] = np.minimum(self.offsets[i] + si, self._below[i])
+            sd[on], sdd[on] = sdi, sddi
+        return s, sd, sdd
+
+    def energy(self, pd=None):
+        """The pieces' energies, each from its own path dynamics."""
+        return float(sum(m.energy(p) for m, p in zip(self.motions, self.pds)))
+
+
 @dataclass
 class SampledTrajectory:
     """

@@ -232,7 +232,34 @@ def shot_motion(pd, eps2, t, y, dy, u, arc, H, bjoint=None):
     y[-1, 1] = 0.0
     if bjoint is not None and not np.any(bjoint >= 0):
         bjoint = None
-    return ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bjoint)
+    motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bjoint)
+    _rest_where_it_stops(motion)
+    return motion
+
+
+def _rest_where_it_stops(motion, iterations=60):
+    """
+    The last node (the rest point) at the time where the motion between nodes, integrated
+    from the node before it (ShotMotion.state), comes to rest: the rest point's time from
+    the shot's own steps can be a few ns later, and the motion would then sit at rest with
+    the decelerating control until it (the derivative of the velocity there, not the
+    published acceleration, is then 0). Bisection on sd > 0 in the last interval.
+    """
+    t = motion.t
+    if len(t) < 2 or not t[-1] > t[-2]:
+        return
+    lo, hi = t[-2], t[-1]
+    if motion.state(np.array([np.nextafter(hi, lo)]))[1][0] > 0.0:
+        return
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if motion.state(np.array([mid]))[1][0] > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    t[-1] = hi
 
 
 def join(parts):

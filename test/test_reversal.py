@@ -94,3 +94,13 @@ def test_time_factor_with_a_reversal_is_refused(arm):
     r = Planner(arm).plan(arm.joint_names, CASES['A, B, A'], -1.0, 'pmp', time_factor=1.1)
     assert not r.success
     assert 'time_factor 1.1 on a path that turns straight back (at waypoint(s) 1)' in r.message
+
+
+def test_a_straight_reversal_loses_nothing(arm):
+    """On A, B, A the single spline through all three is the straight line there and back,
+    with a cusp at B: its direct optimum (converged, unsplit) is the split one's."""
+    w = CASES['A, B, A']
+    for eps2 in (0.01, 1e-4):
+        r = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'pmp')
+        costs, whole, _ = direct_converged(arm, w, eps2)
+        assert abs(r.cost / whole - 1) < 1e-4, (eps2, r.cost, costs, whole)

@@ -69,10 +69,11 @@ def _start(ros_args):
 def service_table(title, ros_args, cases, eps2s, repeats):
     """Median service round trips of toppra, pmp and direct plans on one node."""
     proc = _start(ros_args)
-    print(f'\n{title} (median of {repeats}), ms')
-    print(f'{"case":>12} {"eps^2":>7} {"toppra":>8} {"pmp":>8} {"direct":>8} {"pmp/toppra":>10} '
-          f'{"direct/pmp":>10} {"J pmp":>10} {"J direct":>10} {"pmp used":>9}')
-    try:
+    try:        # the node is stopped whatever happens, a closed stdout included
+        print(f'\n{title} (median of {repeats}), ms')
+        print(f'{"case":>12} {"eps^2":>7} {"toppra":>8} {"pmp":>8} {"direct":>8} '
+              f'{"pmp/toppra":>10} {"direct/pmp":>10} {"J pmp":>10} {"J direct":>10} '
+              f'{"pmp used":>9}')
         with PlanClient(wait=60) as client:
             for name, names, w in cases:
                 for eps2 in eps2s:
@@ -94,10 +95,10 @@ def time_factor_table(title, ros_args, cases, repeats):
     """Round trips of time_factor requests against one pmp plan of the same path (at the
     eps found); a factor beyond the path's slowest optimum is refused (its time shown)."""
     proc = _start(ros_args)
-    print(f'\n{title} (median of {repeats}), ms')
-    print(f'{"case":>12} {"f":>5} {"pmp(eps)":>9} {"factor":>8} {"ratio":>6} '
-          f'{"t_f/t_opt":>9} {"eps found":>10} {"method":>7}')
-    try:
+    try:        # the node is stopped whatever happens, a closed stdout included
+        print(f'\n{title} (median of {repeats}), ms')
+        print(f'{"case":>12} {"f":>5} {"pmp(eps)":>9} {"factor":>8} {"ratio":>6} '
+              f'{"t_f/t_opt":>9} {"eps found":>10} {"method":>7}')
         with PlanClient(wait=60) as client:
             for name, names, w in cases:
                 for f in (1.05, 1.15, 1.5):

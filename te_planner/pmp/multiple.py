@@ -488,7 +488,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
         raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
     Z, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
     prob.dt = T / n_steps
-    Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J, chord=True)
+    Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
     ls = lam2_scale(pd, eps2, seed.u_scale)
     warm = Warm(nodes=nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
                 lam2_r=rscale == ls, T=T, eps2=eps2, u_scale=seed.u_scale)

@@ -644,7 +644,7 @@ class Planner:
 
         if factor:
             eps, (motion, used, d, n) = self._for_time(solve, factor, topp, pd_e, notes,
-                                                       eps_given, diag, warm)
+                                                       eps_given, diag, warm, method)
         else:
             motion, used, d, n = solve(eps)
         diag.update(d)
@@ -656,7 +656,7 @@ class Planner:
 
     # ----------------------------------------------------------- time factor
     @staticmethod
-    def _for_time(solve, factor, topp, pd, notes, eps_given, diag, warm):
+    def _for_time(solve, factor, topp, pd, notes, eps_given, diag, warm, method):
         """
         eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
         solve(eps).
@@ -669,8 +669,10 @@ class Planner:
         seed grid of multiple shooting (about 5e-4 off), whose last one seeds the first
         pmp plan; then solve itself, each pmp plan warm-started from the one before. With
         gravity t_f(eps) is bounded (holding the arm costs energy too): a factor beyond
-        the slowest optimum is refused. Where no velocity limit binds (single shooting
-        first, no seed needed), the second stage is left out.
+        the slowest optimum is refused. For pmp where no velocity limit binds, single
+        shooting answers first and needs no seed, and a plan costs about two coarse direct
+        solves: there the search runs on solve alone, from the guess; for direct, the
+        second stage is left out.
         """
         t_opt = topp.duration
         if eps_given:
@@ -680,12 +682,16 @@ class Planner:
             notes.append('time_factor 1: the time-optimal plan')
             return 0.0, solve(0.0)
         x, slope, cheap = _scaled_guess(topp, pd, factor), 1.0, 0
-        stages = [(TIME_FACTOR_GRID, TIME_FACTOR_COARSE)]
-        if pmp.seed_arcs(pd, topp):     # multiple shooting will need a seed: search on its grid
-            stages.append((pmp.ladder.SEED_INTERVALS, TIME_FACTOR_TOLERANCE))
+        coarse_stage = (TIME_FACTOR_GRID, TIME_FACTOR_COARSE)
+        if method != 'pmp':
+            stages = [coarse_stage]
+        elif pmp.seed_arcs(pd, topp):   # multiple shooting will need a seed: search on its grid
+            stages = [coarse_stage, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_TOLERANCE)]
+        else:                           # single shooting first: cheaper than coarse solves
+            stages = []
+        last = []
         for n, tol in stages:
             nodes = pmp.ladder.seed_nodes(pd, n)
-            last = []
 
             def coarse(e):
                 last[:] = [e, solve_direct(pd, e, nodes=nodes)]

@@ -181,3 +181,17 @@ def test_energy_weights_are_validated(planner):
         r = planner.plan(NAMES, ARM_PATHS['bend'], 0.1, 'pmp',
                          PlannerSettings(energy_weights=weights))
         assert not r.success and text in r.message, r.message
+
+
+def test_near_duplicate_waypoint_in_a_smooth_path(planner, arm):
+    """Two waypoints 1e-10 apart inside a 40-waypoint path: the second is dropped (the
+    message says so) and pmp plans the rest, at the converged direct optimum."""
+    path = JointPath(ARM_PATHS['s_curve'])
+    w = path(np.linspace(0.0, path.length, 40))
+    dup = np.insert(w, 21, w[20] + 1e-10, axis=0)
+    r = planner.plan(arm.joint_names, dup, 0.1, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    assert 'dropped 1 repeated waypoint(s)' in r.message
+    # 39 segments: the extrapolation needs the finer grids to be in its asymptotic range
+    _, limit, _ = direct_converged(arm, w, 0.01, grids=(400, 800, 1600))
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, limit)

@@ -84,7 +84,7 @@ def reversals(waypoints):
     to the next waypoint points opposite to the chord from the one before (A, B, A; a
     there-and-back list). A spline through such a waypoint either has a cusp there (its
     tangent vanishes for every joint, the path dynamics are singular) or overshoots it;
-    the arm must stop there either way, so the path is split there (JoinedPath).
+    the arm must stop there either way, so the path is split there (JointPaths).
     """
     w = np.asarray(waypoints, dtype=float)
     d = np.diff(w, axis=0)

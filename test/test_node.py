@@ -207,6 +207,30 @@ def test_time_factor_through_the_service(client):
         assert not bad.success and text in bad.message, bad.message
 
 
+def test_reversal_through_the_service(client):
+    """A path that turns straight back (A, B, A) is planned by pmp through the service, at
+    rest at B, and its trajectory keeps the whole contract."""
+    w = [[0.0, 0.0], [1.0, 0.5], [0.0, 0.0]]
+    r = client.plan(['joint1', 'joint2'], w, 0.1, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    assert 'turns straight back at waypoint(s) 1' in r.message
+    # the contract of check_contract, but for the waypoints in order (A comes twice)
+    traj = r.trajectory
+    t = np.array([_t(p) for p in traj.points])
+    q, qd, qdd, tau = (np.array([getattr(p, f) for p in traj.points])
+                       for f in ('positions', 'velocities', 'accelerations', 'effort'))
+    assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+    np.testing.assert_allclose(np.diff(t)[:-1], PERIOD, atol=2e-9)
+    np.testing.assert_allclose(q[[0, -1]], [w[0], w[2]], atol=1e-12)
+    assert np.all(qd[[0, -1]] == 0.0)
+    np.testing.assert_allclose(tau, [ARM.rnea(*x) for x in zip(q, qd, qdd)], atol=1e-8)
+    assert np.all(np.abs(tau) <= ARM.torque_limits * (1 + 1e-6))
+    k = int(np.argmin(np.linalg.norm(q - w[1], axis=1)))      # reaches B, at rest there
+    travel = np.max(np.linalg.norm(qd, axis=1)) * PERIOD
+    assert np.linalg.norm(q[k] - w[1]) <= travel and 0 < k < len(t) - 1
+    assert np.linalg.norm(qd[k]) <= 0.05 * np.max(np.linalg.norm(qd, axis=1))
+
+
 def test_energy_weights_and_point_budget_parameters(client):
     bad = _set(client, 'energy_weights', [1.0], ParameterType.PARAMETER_DOUBLE_ARRAY)
     assert not bad.successful and 'energy_weights has 1 entries; the model has 2' in bad.reason

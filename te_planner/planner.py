@@ -200,26 +200,32 @@ class _Found(Exception):
         self.x, self.res = x, res
 
 
-def _scaled_guess(topp, pd, factor):
+def _scaled_guess(bases, factor):
     """
-    x = log eps^2 at which the TOPP-RA motion slowed down uniformly by factor would be
-    optimal among its uniform slow-downs: eps^2 = -1 / (dE/dT) there (the multiplier of the
-    least-energy problem at a given time is 1 / eps^2), E(k) = k integral |a/k^2 + g|^2 dt
-    over the TOPP-RA motion's times, a = m sdd + b sd^2 its inertial torques. Where that
-    E does not fall with k (gravity dominates), the free motion's eps: t_f =
-    (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the path's mean |m|, over
-    its length L).
+    x = log eps^2 at which the TOPP-RA motions of the pieces (bases), slowed down uniformly
+    by factor, would be optimal among their uniform slow-downs: eps^2 = -1 / (dE/dT) there
+    (the multiplier of the least-energy problem at a given time is 1 / eps^2), E(k) = k
+    integral |a/k^2 + g|^2 dt over the TOPP-RA motions' times, a = m sdd + b sd^2 their
+    inertial torques. Where that E does not fall with k (gravity dominates), the free
+    motion's eps: t_f = (36 eps^2 m^2 L^2)^(1/4) (one joint of constant inertia m, the
+    path's mean |m|, over its length L).
     """
-    t = np.linspace(0.0, topp.duration, 2001)
-    s, sd, sdd = topp.state(t)
-    m, b, g = pd.evaluate(s)
-    a = m * sdd[:, None] + b * (sd ** 2)[:, None]
-    tau = a / factor ** 2 + g
-    dE = np.trapezoid(np.sum(tau * tau - 4.0 * tau * a / factor ** 2, axis=1), t)
+    T0, dE, norms, L = 0.0, 0.0, [], 0.0
+    for base in bases:
+        topp, pd = base.topp, base.pd_e
+        t = np.linspace(0.0, topp.duration, 2001)
+        s, sd, sdd = topp.state(t)
+        m, b, g = pd.evaluate(s)
+        a = m * sdd[:, None] + b * (sd ** 2)[:, None]
+        tau = a / factor ** 2 + g
+        dE += np.trapezoid(np.sum(tau * tau - 4.0 * tau * a / factor ** 2, axis=1), t)
+        T0 += topp.duration
+        norms.append(np.linalg.norm(pd.m, axis=1))
+        L += pd.length
     if dE < 0:
-        return math.log(-topp.duration / dE)
-    mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
-    return math.log((factor * topp.duration) ** 4 / (36.0 * mbar ** 2 * pd.length ** 2))
+        return math.log(-T0 / dE)
+    mbar = float(np.mean(np.concatenate(norms)))
+    return math.log((factor * T0) ** 4 / (36.0 * mbar ** 2 * L ** 2))
 
 
 def _search(run, x, slope, factor, t_opt, tol):
@@ -227,8 +233,7 @@ def _search(run, x, slope, factor, t_opt, tol):
     x = log eps^2 where the motion run(eps) takes factor x t_opt (within tol), on
     y = log(t_f / t_opt - 1) - log(factor - 1), which increases with x: secant steps (at
     most SPAN in x, the first with slope) until the root is bracketed, then Brent's method
-    on the bracket. run returns a duration or a tuple whose first item is a motion.
-    Returns (x, the secant slope of the two evaluations nearest to x, run's result there,
+    on the bracket. run returns (the motion time, a result). Returns (x, the secant slope of the two evaluations nearest to x, run's result there,
     evaluations). PlanningError where the factor is beyond the slowest optimum or not
     found.
     """
@@ -243,8 +248,7 @@ def _search(run, x, slope, factor, t_opt, tol):
             raise PlanningError(f'time_factor {factor:g}: no eps found within '
                                 f'{TIME_FACTOR_ITERATIONS} plans (the last took '
                                 f'{pts[-1][2] / t_opt:.5g} x time-optimal)')
-        res = run(math.exp(0.5 * x))
-        t_f = res if isinstance(res, float) else res[0].duration
+        t_f, res = run(math.exp(0.5 * x))
         y = math.log(max(t_f / t_opt - 1.0, 1e-12)) - goal
         pts.append((x, y, t_f))
         if abs(t_f / (factor * t_opt) - 1) <= tol:
@@ -279,6 +283,17 @@ def _search(run, x, slope, factor, t_opt, tol):
         if len(near) == 2 and near[0][0] != near[1][0]:
             slope = (near[0][1] - near[1][1]) / (near[0][0] - near[1][0])
         return found.x, slope, found.res, len(pts)
+
+
+@dataclass
+class _Base:
+    """One path to plan along (the request's, or a piece between reversals): the path, its
+    dynamics (pd_e: with the energy weights) and its TOPP-RA motion."""
+
+    path: object
+    pd: object
+    pd_e: object
+    topp: object
 
 
 @dataclass
@@ -517,24 +532,50 @@ class Planner:
             notes.append(f'dropped {dropped} repeated waypoint(s) (each within {MIN_STEP:g} '
                          'of the waypoint before it)')
         cuts = reversals(W)
-        if cuts and factor:
-            raise PlanningError(
-                f'time_factor {factor:g} on a path that turns straight back (at waypoint(s) '
-                f'{", ".join(str(kept[k]) for k in cuts)}) is not supported: ask for an '
-                'epsilon instead')
         ends = [0] + cuts + [len(W) - 1]
-        pieces = []
-        for a, b in zip(ends[:-1], ends[1:]):
+        spans = list(zip(ends[:-1], ends[1:]))
+
+        def in_piece(k, exc):
+            """exc, naming the piece it happened in where the path is split."""
+            if not cuts:
+                return exc
+            a, b = spans[k]
+            return PlanningError(f'waypoints {kept[a]} to {kept[b]} (the path turns back at '
+                                 f'waypoint(s) {", ".join(str(kept[c]) for c in cuts)} and '
+                                 f'is planned in pieces, at rest there): {exc}')
+        bases = []
+        for k, (a, b) in enumerate(spans):
             try:
-                pieces.append(self._piece(model, W[a:b + 1], kept[a:b + 1], eps, method,
-                                          settings, deadline, clock, factor, weights,
-                                          epsilon >= 0))
+                bases.append(self._prepare(model, W[a:b + 1], kept[a:b + 1], settings,
+                                           deadline, clock, weights))
             except PlanningError as exc:
-                if not cuts:
-                    raise
-                raise PlanningError(f'waypoints {kept[a]} to {kept[b]} (the path turns back '
-                                    f'at waypoint(s) {", ".join(str(kept[k]) for k in cuts)} '
-                                    f'and is planned in pieces, at rest there): {exc}') from None
+                raise in_piece(k, exc) from None
+        warms = [{} for _ in bases]   # multiple shooting's last solutions (time_factor)
+
+        def solve(e):
+            """[(motion, method used, its diagnostics, its notes)] of each piece at eps = e."""
+            out = []
+            for k, (base, warm) in enumerate(zip(bases, warms)):
+                try:
+                    out.append(self._solve_at(base, e, method, settings, deadline, warm))
+                except PlanningError as exc:
+                    raise in_piece(k, exc) from None
+            return out
+
+        diag = {}
+        if factor:
+            eps, results = self._for_time(solve, factor, bases, notes, epsilon >= 0, diag,
+                                          warms, method)
+        else:
+            results = solve(eps)
+        clock.mark(results[0][1])
+        pieces = []
+        for base, (motion, used, d, n) in zip(bases, results):
+            if 'seed_time' in d:   # the seed of multiple shooting, part of that stage's time
+                clock.times['seed'] = clock.times.get('seed', 0.0) + d['seed_time']
+                clock.times[results[0][1]] -= d.pop('seed_time')
+            pieces.append(_Piece(base.path, base.pd, base.pd_e, base.topp, motion, used, eps,
+                                 {'grid_intervals': len(base.pd.s) - 1, **d}, n))
         if cuts:
             p = _joined(pieces, [kept[k] for k in ends], model)
             notes.append(f'the path turns straight back at waypoint(s) '
@@ -543,8 +584,8 @@ class Planner:
                          f'{len(pieces)} pieces between are planned each from rest to rest')
         else:
             p = pieces[0]
-        path, pd, pd_e, topp, motion, used, eps, diag = (
-            p.path, p.pd, p.pd_e, p.topp, p.motion, p.used, p.eps, p.diag)
+        path, pd, pd_e, topp, motion, used = p.path, p.pd, p.pd_e, p.topp, p.motion, p.used
+        diag.update(p.diag)
         notes += p.notes
         diag.update(dropped_duplicate_waypoints=dropped,
                     energy_weights=None if weights is None else weights.tolist())
@@ -604,12 +645,10 @@ class Planner:
                           trajectory=traj, motion=motion, time_optimal_motion=topp, path=path,
                           path_dynamics=pd, diagnostics=diag)
 
-    def _piece(self, model, W, kept, eps, method, settings, deadline, clock, factor, weights,
-               eps_given):
+    def _prepare(self, model, W, kept, settings, deadline, clock, weights):
         """
-        The motion along the path through waypoints W (kept: their indices in the request):
-        path dynamics, feasibility, the TOPP-RA baseline, then the method asked for (at
-        eps, or at the eps of the time factor). Returns a _Piece.
+        The path through waypoints W (kept: their indices in the request), its dynamics,
+        feasibility and the TOPP-RA baseline: a _Base.
         """
         path = JointPath(W)
         pd = compute_path_dynamics(model, path, path.grid(settings.grid_points))
@@ -623,50 +662,37 @@ class Planner:
             raise PlanningError('no motion along this path respects the torque and velocity '
                                 'limits (TOPP-RA: not controllable)')
         # with energy weights the time-energy problem is solved in torques scaled by sqrt(w)
-        pd_e = pd if weights is None else pd.weighted(weights)
-        diag = {'grid_intervals': len(pd.s) - 1}
-        notes = []
-        warm = {}      # multiple shooting's last solution: where a time_factor search restarts
+        return _Base(path, pd, pd if weights is None else pd.weighted(weights), topp)
 
-        def solve(e):
-            """(motion, method used, its diagnostics, its notes) at eps = e."""
-            d, n = {}, []
-            if e ** 2 < np.finfo(float).tiny or method == 'toppra':
-                if method != 'toppra':
-                    n.append('eps = 0: time-optimal (TOPP-RA)' if e == 0 else
-                             f'eps = {e:g} gives eps^2 = {e ** 2:g}, below the smallest normal '
-                             'double: planned as the time-optimal problem (TOPP-RA)')
-                return topp, 'toppra', d, n
-            if method == 'pmp':
-                motion, used = self._pmp(pd_e, e, topp, settings, deadline, d, n, warm)
-                return motion, used, d, n
-            return self._direct(pd_e, e, d, deadline, settings), 'direct', d, n
-
-        if factor:
-            eps, (motion, used, d, n) = self._for_time(solve, factor, topp, pd_e, notes,
-                                                       eps_given, diag, warm, method)
-        else:
-            motion, used, d, n = solve(eps)
-        diag.update(d)
-        clock.mark(used)
-        if 'seed_time' in diag:   # the seed of multiple shooting, part of that stage's time
-            clock.times['seed'] = clock.times.get('seed', 0.0) + diag['seed_time']
-            clock.times[used] -= diag.pop('seed_time')
-        return _Piece(path, pd, pd_e, topp, motion, used, eps, diag, notes + n)
+    def _solve_at(self, base, e, method, settings, deadline, warm):
+        """(motion, method used, its diagnostics, its notes) along base at eps = e."""
+        d, n = {}, []
+        if e ** 2 < np.finfo(float).tiny or method == 'toppra':
+            if method != 'toppra':
+                n.append('eps = 0: time-optimal (TOPP-RA)' if e == 0 else
+                         f'eps = {e:g} gives eps^2 = {e ** 2:g}, below the smallest normal '
+                         'double: planned as the time-optimal problem (TOPP-RA)')
+            return base.topp, 'toppra', d, n
+        if method == 'pmp':
+            motion, used = self._pmp(base.pd_e, e, base.topp, settings, deadline, d, n, warm)
+            return motion, used, d, n
+        return self._direct(base.pd_e, e, d, deadline, settings), 'direct', d, n
 
     # ----------------------------------------------------------- time factor
     @staticmethod
-    def _for_time(solve, factor, topp, pd, notes, eps_given, diag, warm, method):
+    def _for_time(solve, factor, bases, notes, eps_given, diag, warms, method):
         """
         eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
-        solve(eps).
+        solve(eps): the pieces of the path (bases, one unless it is split at reversals)
+        at one eps, their times summed (the least energy in a given time has one
+        multiplier, 1 / eps^2, for every piece).
 
         t_f(eps) increases with eps. The search (_search) runs on y = log(t_f / t_opt - 1),
         the log of the excess time, against x = log eps^2, in three stages, each starting
         where the one before ended: direct solutions on TIME_FACTOR_GRID intervals (their
         time is about 1 % off), from the eps at which the TOPP-RA motion slowed down
         uniformly by the factor would be optimal (_scaled_guess); direct solutions on the
-        seed grid of multiple shooting (about 5e-4 off), whose last one seeds the first
+        seed grid of multiple shooting (about 5e-4 off), whose last ones seed the first
         pmp plan; then solve itself, each pmp plan warm-started from the one before. With
         gravity t_f(eps) is bounded (holding the arm costs energy too): a factor beyond
         the slowest optimum is refused. For pmp where no velocity limit binds, single
@@ -674,42 +700,48 @@ class Planner:
         solves: there the search runs on solve alone, from the guess; for direct, the
         second stage is left out.
         """
-        t_opt = topp.duration
+        t_opt = sum(b.topp.duration for b in bases)
         if eps_given:
             notes.append(f'time_factor {factor:g} given: the epsilon of the request is not '
                          'used')
         if factor == 1.0:
             notes.append('time_factor 1: the time-optimal plan')
             return 0.0, solve(0.0)
-        x, slope, cheap = _scaled_guess(topp, pd, factor), 1.0, 0
+        x, slope, cheap = _scaled_guess(bases, factor), 1.0, 0
         coarse_stage = (TIME_FACTOR_GRID, TIME_FACTOR_COARSE)
         if method != 'pmp':
             stages = [coarse_stage]
-        elif pmp.seed_arcs(pd, topp):   # multiple shooting will need a seed: search on its grid
+        elif any(pmp.seed_arcs(b.pd_e, b.topp) for b in bases):
+            # multiple shooting will need a seed: search on its grid
             stages = [coarse_stage, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_TOLERANCE)]
         else:                           # single shooting first: cheaper than coarse solves
             stages = []
         last = []
         for n, tol in stages:
-            nodes = pmp.ladder.seed_nodes(pd, n)
+            nodes = [pmp.ladder.seed_nodes(b.pd_e, n) for b in bases]
 
             def coarse(e):
-                last[:] = [e, solve_direct(pd, e, nodes=nodes)]
-                return last[1].duration
+                last[:] = [e] + [solve_direct(b.pd_e, e, nodes=k) for b, k in zip(bases, nodes)]
+                return sum(m.duration for m in last[1:]), None
             try:
                 x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol)
                 cheap += k
             except (DirectFailure, _Beyond) as exc:
                 if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
                     raise
-        if last:                  # the seed of multiple shooting at the eps of the first plan
-            warm['seed'] = tuple(last)
-        x, _, res, plans = _search(solve, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
+        if last:                  # the seeds of multiple shooting at the eps of the first plan
+            for warm, motion in zip(warms, last[1:]):
+                warm['seed'] = (last[0], motion)
+
+        def plans(e):
+            res = solve(e)
+            return sum(r[0].duration for r in res), res
+        x, _, res, count = _search(plans, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
         e = math.exp(0.5 * x)
-        diag['time_factor_solves'] = plans
+        diag['time_factor_solves'] = count
         notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
-                     f'{res[0].duration / t_opt:.5f} x time-optimal ({plans} plans, after '
-                     f'{cheap} coarse direct ones)')
+                     f'{sum(r[0].duration for r in res) / t_opt:.5f} x time-optimal ({count} '
+                     f'plans, after {cheap} coarse direct ones)')
         return e, res
 
     # ---------------------------------------------------------------- methods

@@ -90,10 +90,18 @@ def test_reversal_on_the_panda():
     _check_samples(sub, r, w)
 
 
-def test_time_factor_with_a_reversal_is_refused(arm):
-    r = Planner(arm).plan(arm.joint_names, CASES['A, B, A'], -1.0, 'pmp', time_factor=1.1)
-    assert not r.success
-    assert 'time_factor 1.1 on a path that turns straight back (at waypoint(s) 1)' in r.message
+@pytest.mark.parametrize('name', ['A, B, A', 'two reversals'])
+def test_time_factor_with_reversals(arm, name):
+    """One eps for every piece (the least energy in a given total time has one
+    multiplier), found so that the pieces together take f x their time-optimal time."""
+    w = CASES[name]
+    planner = Planner(arm)
+    for f in (1.05, 1.5):
+        r = planner.plan(arm.joint_names, w, -1.0, 'pmp', time_factor=f)
+        assert r.success and r.method == 'pmp', r.message
+        assert abs(r.motion_time / (f * r.time_optimal_time) - 1) < 1e-3
+        again = planner.plan(arm.joint_names, w, r.epsilon, 'pmp')
+        assert again.cost == pytest.approx(r.cost, rel=1e-6)
 
 
 def test_a_straight_reversal_loses_nothing(arm):

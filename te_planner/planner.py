@@ -719,6 +719,7 @@ class Planner:
         last = []
         for n, tol in stages:
             nodes = [pmp.ladder.seed_nodes(b.pd_e, n) for b in bases]
+            last = []                   # this stage's latest solutions
 
             def coarse(e):
                 last[:] = [e] + [solve_direct(b.pd_e, e, nodes=k) for b, k in zip(bases, nodes)]
@@ -729,7 +730,8 @@ class Planner:
             except (DirectFailure, _Beyond) as exc:
                 if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
                     raise
-        if last:                  # the seeds of multiple shooting at the eps of the first plan
+        if last and stages[-1][0] == pmp.ladder.SEED_INTERVALS:
+            # on the seed grid: the seeds of multiple shooting at the eps of the first plan
             for warm, motion in zip(warms, last[1:]):
                 warm['seed'] = (last[0], motion)
 

@@ -11,7 +11,7 @@ from te_planner.model import ModelError, RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner
-from te_planner.pmp import kernel as pmp_kernel, phases
+from te_planner.pmp import kernel as pmp_kernel, multiple, phases
 
 from conftest import ARM_PATHS, direct_converged
 
@@ -218,3 +218,21 @@ def test_builtin_arm_plans_beyond_pi(arm):
     ends = np.array([arm.tip_position(q)[:2] for q in (r.trajectory.q[0], r.trajectory.q[-1])])
     np.testing.assert_allclose(ends, [p0, p1], atol=1e-9)
     assert r.trajectory.q[:, 0].max() > 3.22
+
+
+def test_an_added_arc_stays_clear_of_another_joints_arc(panda):
+    """
+    The converged motion breaks joint 4's limit just after the seed's arc of joint 6 ends
+    (the Panda's sine path of 50 waypoints, eps^2 = 1e-4): the arc added there starts
+    after that one, not inside it (which entered joint 4's boundary while the motion still
+    rode joint 6's, and multiple shooting failed), and pmp answers at the optimum.
+    """
+    assert multiple._new_arc([(0.1, 0.9, 6)], 1.0, 4, 0.12) == (pytest.approx(0.95), 1.12, 4)
+    assert multiple._new_arc([(1.05, 2.0, 6)], 1.0, 4, 0.12) == (0.88, pytest.approx(1.025), 4)
+    assert multiple._new_arc([(0.1, 0.9, 4)], 1.0, 4, 0.12) == (0.88, 1.12, 4)   # same joint
+    names = panda.joint_names[:7]
+    w = panda_sine_waypoints(panda.subset(names), 50)
+    r = Planner(panda).plan(names, w, 1e-2, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    _, limit, _ = direct_converged(panda.subset(names), w, 1e-4, grids=(400, 800, 1600))
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, limit)

@@ -447,9 +447,27 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
         except _Excess as exc:
             # the optimum rides a limit the seed did not: add that arc and solve again
             tried.append(f'{exc.joint} at s = {exc.s:.4g}')
-            arcs = arcs + [(exc.s - h, exc.s + h, exc.joint)]
+            arcs = arcs + [_new_arc(arcs, exc.s, exc.joint, h)]
     raise PmpFailure('its motion still breaks velocity limits after adding arcs for '
                      + ', '.join(tried))
+
+
+def _new_arc(arcs, s, joint, h):
+    """
+    The arc of joint's velocity limit to add where the motion breaks it at s: s +- h,
+    but clear of the arcs of other joints (half an h, or half way to s, from their ends):
+    overlapping, it would enter joint's boundary while the motion still rides another's
+    (a corner, which the junctions do not model).
+    """
+    lo, hi = s - h, s + h
+    for a, b, j in arcs:
+        if j == joint or b <= lo or a >= hi or a < s < b:
+            continue
+        if b <= s:
+            lo = max(lo, min(b + 0.5 * h, 0.5 * (b + s)))
+        else:
+            hi = min(hi, max(a - 0.5 * h, 0.5 * (a + s)))
+    return lo, hi, joint
 
 
 class _Excess(Exception):

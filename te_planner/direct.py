@@ -214,11 +214,15 @@ def _torque_scale(pd, eps2):
     A torque [N m] of the size the optimum will use, to scale the energy cones.
 
     The peak torque of the unconstrained one-joint optimum of the path's mean
-    inertia, 6 m L / t_f^2, kept between 1e-3 and 1 times the largest limit.
+    inertia, 6 m L / t_f^2, or the mean gravity torque |g| along the path where that is
+    larger (at large eps the motion is slow and holding the arm is most of its torque),
+    kept between 1e-3 and 1 times the largest limit.
     """
     limit = float(np.max(np.maximum(np.abs(pd.tau_hi), np.abs(pd.tau_lo))))
     if eps2 <= 0:
         return limit
     mbar = float(np.mean(np.linalg.norm(pd.m, axis=1)))
     t_free = (36.0 * eps2 * mbar ** 2 * pd.length ** 2) ** 0.25
-    return float(np.clip(6.0 * mbar * pd.length / t_free ** 2, 1e-3 * limit, limit))
+    gbar = float(np.mean(np.linalg.norm(pd.g, axis=1)))
+    return float(np.clip(max(6.0 * mbar * pd.length / t_free ** 2, gbar), 1e-3 * limit,
+                         limit))

@@ -236,3 +236,21 @@ def test_an_added_arc_stays_clear_of_another_joints_arc(panda):
     assert r.success and r.method == 'pmp', r.message
     _, limit, _ = direct_converged(panda.subset(names), w, 1e-4, grids=(400, 800, 1600))
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, limit)
+
+
+def test_the_largest_eps_on_the_panda(panda):
+    """
+    eps = 100 (eps^2 = 1e4, the largest a request may ask for): a slow motion whose torque
+    is mostly gravity. The direct method's energy cones are scaled by the gravity torque
+    there (by the inertial torque alone, Clarabel failed: InsufficientProgress), t_f grows
+    with eps up to it, and pmp answers at direct's cost.
+    """
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 5, seed=5)
+    planner = Planner(panda)
+    times = [planner.plan(names, w, e, 'direct').motion_time for e in (0.3, 1.0, 3.0, 100.0)]
+    assert np.all(np.diff(times) > 0), times
+    r = planner.plan(names, w, 100.0, 'pmp')
+    d = planner.plan(names, w, 100.0, 'direct')
+    assert r.success and r.method == 'pmp', r.message
+    assert d.success and abs(r.cost / d.cost - 1) < 1e-3, (r.cost, d.cost)

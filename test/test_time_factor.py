@@ -13,14 +13,14 @@ from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
-from te_planner.planner import Planner
+from te_planner.planner import MAX_EPSILON, Planner
 
 from conftest import ARM_PATHS, direct_converged
 
 FACTORS = (1.05, 1.15, 1.5)
-# eps where t_f(eps) has levelled off on the Panda's paths (0.3 % apart; the conic solver
-# fails at eps = 100, the largest a request may ask for)
-SLOW_EPS = (1.0, 10.0)
+# eps where t_f(eps) has levelled off on the Panda's paths (0.3 % apart), up to the largest
+# a request may ask for
+SLOW_EPS = (1.0, 10.0, MAX_EPSILON)
 
 
 @pytest.fixture(scope='module')

@@ -41,7 +41,8 @@ WEIGHT_FLOOR = 1e-12
 # time, found within this many plans
 TIME_FACTOR_TOLERANCE = 5e-4
 TIME_FACTOR_COARSE = 1e-2      # the search on coarse direct solutions stops this close,
-TIME_FACTOR_GRID = 30          # on this many grid intervals
+TIME_FACTOR_GRID = 30          # on this many grid intervals,
+TIME_FACTOR_SEED_GRID = 5e-4   # and then this close on the seed grid of multiple shooting
 TIME_FACTOR_ITERATIONS = 12
 SPAN = 4.0          # the longest step of the search in log eps^2
 # the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
@@ -228,12 +229,16 @@ def _scaled_guess(bases, factor):
     return math.log((factor * T0) ** 4 / (36.0 * mbar ** 2 * L ** 2))
 
 
-def _search(run, x, slope, factor, t_opt, tol):
+def _search(run, x, slope, factor, t_opt, tol, bold=False):
     """
     x = log eps^2 where the motion run(eps) takes factor x t_opt (within tol), on
     y = log(t_f / t_opt - 1) - log(factor - 1), which increases with x: secant steps (at
     most SPAN in x, the first with slope) until the root is bracketed, then Brent's method
-    on the bracket. run returns (the motion time, a result). Returns (x, the secant slope of the two evaluations nearest to x, run's result there,
+    on the bracket; bold: each secant step that follows one that did not cross the root is
+    made half as long again (near the slowest optimum y(x) levels off, and plain secant
+    steps creep up to the root from one side: five direct solves on the Panda's sine path
+    at f = 1.05, three with it), for cheap runs.
+    run returns (the motion time, a result). Returns (x, the secant slope of the two evaluations nearest to x, run's result there,
     evaluations). PlanningError where the factor is beyond the slowest optimum or not
     found.
     """
@@ -276,7 +281,10 @@ def _search(run, x, slope, factor, t_opt, tol):
                     f'{math.exp(0.5 * x):.3g} the motion takes {pts[-1][2] / t_opt:.4g} x '
                     'time-optimal, barely more than at smaller eps (ask for a smaller '
                     'time_factor)')
-            x = x - float(np.clip(y / max(slope, 0.1), -SPAN, SPAN))
+            step = y / max(slope, 0.1)
+            if bold and len(pts) >= 2 and pts[-2][1] * y > 0:
+                step *= 1.5
+            x = x - float(np.clip(step, -SPAN, SPAN))
             y = y_of(x)
     except _Found as found:
         near = sorted(pts, key=lambda p: abs(p[0] - found.x))[:2]
@@ -713,7 +721,7 @@ class Planner:
             stages = [coarse_stage]
         elif any(pmp.seed_arcs(b.pd_e, b.topp) for b in bases):
             # multiple shooting will need a seed: search on its grid
-            stages = [coarse_stage, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_TOLERANCE)]
+            stages = [coarse_stage, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_SEED_GRID)]
         else:                           # single shooting first: cheaper than coarse solves
             stages = []
         last = []
@@ -725,7 +733,7 @@ class Planner:
                 last[:] = [e] + [solve_direct(b.pd_e, e, nodes=k) for b, k in zip(bases, nodes)]
                 return sum(m.duration for m in last[1:]), None
             try:
-                x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol)
+                x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol, bold=True)
                 cheap += k
             except (DirectFailure, _Beyond) as exc:
                 if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:

@@ -20,6 +20,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import brentq
@@ -238,9 +239,9 @@ def _search(run, x, slope, factor, t_opt, tol, bold=False):
     made half as long again (near the slowest optimum y(x) levels off, and plain secant
     steps creep up to the root from one side: five direct solves on the Panda's sine path
     at f = 1.05, three with it), for cheap runs.
-    run returns (the motion time, a result). Returns (x, the secant slope of the two evaluations nearest to x, run's result there,
-    evaluations). PlanningError where the factor is beyond the slowest optimum or not
-    found.
+    run returns (the motion time, a result). Returns (x, the secant slope of the two
+    evaluations nearest to x, run's result there, evaluations). PlanningError where the
+    factor is beyond the slowest optimum or not found.
     """
     goal = math.log(factor - 1.0)
     pts = []
@@ -303,22 +304,21 @@ class _Base:
     pd_e: object
     topp: object
 
+    @cached_property
+    def velocity_limited(self):
+        """Whether the TOPP-RA motion reaches a velocity limit. It is pointwise the fastest
+        feasible one, so where it stays below every limit, so does the optimum."""
+        return bool(pmp.seed_arcs(self.pd_e, self.topp))
+
 
 @dataclass
 class _Piece:
-    """
-    The motion along one path (the whole request's, or a piece between reversals): the
-    path, its dynamics (pd_e: with the energy weights), the TOPP-RA motion, the motion, the
-    method that answered, its eps, diagnostics and notes for the message.
-    """
+    """The motion along a _Base, the method that answered, diagnostics and notes for the
+    message."""
 
-    path: object
-    pd: object
-    pd_e: object
-    topp: object
+    base: _Base
     motion: object
     used: str
-    eps: float
     diag: dict
     notes: list
 
@@ -331,9 +331,10 @@ def _joined(pieces, ends, model):
     (the method of each piece is in the notes); the diagnostics of each piece under
     'pieces'.
     """
-    path = JointPaths([p.path for p in pieces])
-    motion = JoinedMotion([p.motion for p in pieces], path.offsets, [p.pd_e for p in pieces])
-    topp = JoinedMotion([p.topp for p in pieces], path.offsets, [p.pd for p in pieces])
+    path = JointPaths([p.base.path for p in pieces])
+    motion = JoinedMotion([p.motion for p in pieces], path.offsets,
+                          [p.base.pd_e for p in pieces])
+    topp = JoinedMotion([p.base.topp for p in pieces], path.offsets, [p.base.pd for p in pieces])
     used = {p.used for p in pieces}
     used = used.pop() if len(used) == 1 else 'direct'
     notes = []
@@ -342,7 +343,7 @@ def _joined(pieces, ends, model):
         notes.append(f'waypoints {ends[k]} to {ends[k + 1]}: {what}')
     diag = {'pieces': [p.diag for p in pieces],
             'grid_intervals': sum(p.diag['grid_intervals'] for p in pieces)}
-    return _Piece(path, None, None, topp, motion, used, pieces[0].eps, diag, notes)
+    return _Piece(_Base(path, None, None, topp), motion, used, diag, notes)
 
 
 def _shooting_summary(diag, model):
@@ -542,6 +543,7 @@ class Planner:
         cuts = reversals(W)
         ends = [0] + cuts + [len(W) - 1]
         spans = list(zip(ends[:-1], ends[1:]))
+        at = ', '.join(str(kept[c]) for c in cuts)      # the reversals, as in the request
 
         def in_piece(k, exc):
             """exc, naming the piece it happened in where the path is split."""
@@ -549,8 +551,8 @@ class Planner:
                 return exc
             a, b = spans[k]
             return PlanningError(f'waypoints {kept[a]} to {kept[b]} (the path turns back at '
-                                 f'waypoint(s) {", ".join(str(kept[c]) for c in cuts)} and '
-                                 f'is planned in pieces, at rest there): {exc}')
+                                 f'waypoint(s) {at} and is planned in pieces, at rest '
+                                 f'there): {exc}')
         bases = []
         for k, (a, b) in enumerate(spans):
             try:
@@ -582,17 +584,18 @@ class Planner:
             if 'seed_time' in d:   # the seed of multiple shooting, part of that stage's time
                 clock.times['seed'] = clock.times.get('seed', 0.0) + d['seed_time']
                 clock.times[results[0][1]] -= d.pop('seed_time')
-            pieces.append(_Piece(base.path, base.pd, base.pd_e, base.topp, motion, used, eps,
-                                 {'grid_intervals': len(base.pd.s) - 1, **d}, n))
+            pieces.append(_Piece(base, motion, used, {'grid_intervals': len(base.pd.s) - 1, **d},
+                                 n))
         if cuts:
             p = _joined(pieces, [kept[k] for k in ends], model)
-            notes.append(f'the path turns straight back at waypoint(s) '
-                         f'{", ".join(str(kept[k]) for k in cuts)}: the arm stops there (a '
-                         f'spline through a reversal has a cusp or overshoots it), and the '
-                         f'{len(pieces)} pieces between are planned each from rest to rest')
+            notes.append(f'the path turns straight back at waypoint(s) {at}: the arm stops '
+                         f'there (a spline through a reversal has a cusp or overshoots it), '
+                         f'and the {len(pieces)} pieces between are planned each from rest '
+                         'to rest')
         else:
             p = pieces[0]
-        path, pd, pd_e, topp, motion, used = p.path, p.pd, p.pd_e, p.topp, p.motion, p.used
+        path, pd, pd_e, topp = p.base.path, p.base.pd, p.base.pd_e, p.base.topp
+        motion, used = p.motion, p.used
         diag.update(p.diag)
         notes += p.notes
         diag.update(dropped_duplicate_waypoints=dropped,
@@ -682,7 +685,7 @@ class Planner:
                          'double: planned as the time-optimal problem (TOPP-RA)')
             return base.topp, 'toppra', d, n
         if method == 'pmp':
-            motion, used = self._pmp(base.pd_e, e, base.topp, settings, deadline, d, n, warm)
+            motion, used = self._pmp(base, e, settings, deadline, d, n, warm)
             return motion, used, d, n
         return self._direct(base.pd_e, e, d, deadline, settings), 'direct', d, n
 
@@ -719,7 +722,7 @@ class Planner:
         coarse_stage = (TIME_FACTOR_GRID, TIME_FACTOR_COARSE)
         if method != 'pmp':
             stages = [coarse_stage]
-        elif any(pmp.seed_arcs(b.pd_e, b.topp) for b in bases):
+        elif any(b.velocity_limited for b in bases):
             # multiple shooting will need a seed: search on its grid
             stages = [coarse_stage, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_SEED_GRID)]
         else:                           # single shooting first: cheaper than coarse solves
@@ -755,7 +758,7 @@ class Planner:
         return e, res
 
     # ---------------------------------------------------------------- methods
-    def _pmp(self, pd, eps, topp, settings, deadline, diag, notes, warm):
+    def _pmp(self, base, eps, settings, deadline, diag, notes, warm):
         """
         The PMP ladder (te_planner.pmp.ladder: single shooting, multiple shooting from a
         coarse direct seed with its velocity arcs, velocity arcs phase by phase,
@@ -764,12 +767,12 @@ class Planner:
         whose 'seed' (eps, direct solution on the seed grid) seeds multiple shooting at
         that eps.
 
-        The TOPP-RA profile is pointwise the fastest feasible one, so if it stays below
-        every velocity limit, so does the optimum, and the rungs that cannot ride a
-        velocity limit are tried first.
+        Where the TOPP-RA motion reaches no velocity limit (_Base.velocity_limited), the
+        rungs that cannot ride one are tried first.
         """
-        problem = pmp.Problem(pd, eps ** 2, topp.duration,
-                              velocity_limited=bool(pmp.seed_arcs(pd, topp)),
+        pd = base.pd_e
+        problem = pmp.Problem(pd, eps ** 2, base.topp.duration,
+                              velocity_limited=base.velocity_limited,
                               n_steps=settings.pmp_steps, deadline=deadline,
                               tol=settings.tolerance, warm=warm.get('state'))
         if warm.get('seed', (None,))[0] == eps:      # the time_factor search's direct solution

@@ -36,7 +36,7 @@ the path's inertia is low, so a segment must be short there.
 
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import sparse
@@ -552,8 +552,7 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
     Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
     Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=warm.J, chord=True)
-    again = Warm(**{**warm.__dict__, 'Z': Z, 'J': J, 'zscale': zscale, 'rscale': rscale,
-                    'eps2': eps2})
+    again = replace(warm, Z=Z, J=J, zscale=zscale, rscale=rscale, eps2=eps2)
     return _finish(prob, Z, out, merit, again)
 
 

@@ -28,7 +28,6 @@ class _Shooter:
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
         self.record = record
         self.shots = 0
-        self.last = None
         self.seen = {}            # lam1 -> (miss, kernel result, recording)
 
     def run(self, lam1):
@@ -40,7 +39,6 @@ class _Shooter:
                                  self.deadline, self.record)
             self.seen[lam1] = (end_miss(out, self.pd.length, f'the shot from lam1 = '
                                         f'{lam1:.6g}'), out, rec)
-        self.last = self.seen[lam1][1]
         return self.seen[lam1][1:]
 
     def miss(self, lam1):
@@ -73,8 +71,7 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
     a, b = bracket(shooter.miss, lam1_guess, 0.1 * abs(lam1_guess) + 1e-12)
     lam1 = brentq(shooter.miss, a, b, xtol=1e-7 * max(1.0, abs(a)), rtol=1e-7, maxiter=200) \
         if a != b else a
-    shooter.run(lam1)
-    t_f = shooter.last[2]
+    t_f = shooter.run(lam1)[0][2]
     slope = shooter.slope(lam1)
     shots = shooter.shots
     dt = t_f / n_steps
@@ -84,10 +81,10 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
     # slope (the miss function is smooth there: a few shots); where they do not reach the
     # tolerance, bracketing and Brent's method
     best = None
-    f0 = shooter.miss(lam1)
-    x1 = lam1 - f0 / slope if slope else lam1 * (1 + 1e-6) + 1e-12
-    root = _secant(shooter.miss, lam1, x1 if x1 != lam1 else lam1 * (1 + 1e-6) + 1e-12,
-                   0.1 * tol ** 2)
+    x1 = lam1 - shooter.miss(lam1) / slope if slope else lam1
+    if x1 == lam1:
+        x1 = lam1 * (1 + 1e-6) + 1e-12
+    root = _secant(shooter.miss, lam1, x1, 0.1 * tol ** 2)
     if root is not None:
         out, rec = shooter.run(root)
         res = end_residual(out[3], out[4], out[2], pd.length)

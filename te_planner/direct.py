@@ -48,7 +48,7 @@ class DirectFailure(RuntimeError):
     """The conic solver did not return an optimal solution."""
 
 
-def solve_direct(pd, eps, deadline=None, nodes=None):
+def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
     """
     Time-energy optimal motion on the grid of ``pd`` (eps >= 0; 0 is time-optimal).
 
@@ -57,11 +57,80 @@ def solve_direct(pd, eps, deadline=None, nodes=None):
     the end; default all), e.g. a coarse sub-grid for a seed: its intervals' midpoints
     still come from pd's splines. Returns a :class:`GridMotion`. Raises DirectFailure if
     the problem is infeasible, the solver fails or runs out of time.
+
+    exact_limits: the limits hold between the grid points too, not only at them. The
+    velocity limits are constraints at every eighth of every interval from the start; the
+    torques and speeds of the solution are then checked at CHECK_POINTS inside every
+    interval, and where one is beyond a limit by more than LIMIT_TOLERANCE (relative)
+    the limits are added there (the CHECK_ADDED worst points of that interval and its
+    two neighbours) and the problem solved again, at most CHECK_ROUNDS times
+    (motion.check_rounds: how many were needed; motion.limit_excess: the largest excess
+    left). If a check round fails or runs out of time, the motion before it is returned.
     """
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
-    P, q, A, b, cones, nx = _socp(pd, eps2, nodes)
-    errors, solution = [], None
+    extra = (np.zeros(0, dtype=int), np.zeros(0)) if exact_limits else None
+    motion = None
+    for rounds in range(CHECK_ROUNDS + 1 if exact_limits else 1):
+        P, q, A, b, cones, nx = _socp(pd, eps2, nodes, extra)
+        try:
+            z, status = _solve(P, q, A, b, cones, deadline)
+        except DirectFailure:
+            if motion is None:
+                raise
+            break
+        x = np.concatenate([[0.0], np.maximum(z[:nx], 0.0), [0.0]])
+        motion = GridMotion(pd.s[nodes], x)
+        motion.solver_status, motion.check_rounds = status, rounds
+        if not exact_limits:
+            break
+        on, theta, motion.limit_excess = _beyond_limits(pd, motion)
+        if on.size == 0:
+            break
+        extra = (np.concatenate([extra[0], on]), np.concatenate([extra[1], theta]))
+    return motion
+
+
+# exact_limits: the velocity limits hold at these fractions of every interval (theta =
+# sigma / h, besides its ends); the torques and speeds are checked at CHECK_POINTS, and
+# where one is beyond a limit by more than LIMIT_TOLERANCE (relative) the CHECK_ADDED
+# worst of that interval and its neighbours become constraints, CHECK_ROUNDS times at most
+EIGHTHS = np.arange(1, 8) / 8.0
+CHECK_POINTS = np.arange(1, 32) / 32.0
+CHECK_ADDED = 3
+LIMIT_TOLERANCE = 1e-4
+CHECK_ROUNDS = 3
+
+
+def _beyond_limits(pd, motion):
+    """
+    Where ``motion`` (a GridMotion on a sub-grid of pd's) is beyond a torque or velocity
+    limit between its grid points: (interval indices, theta) of the points to add, and the
+    largest relative excess at the check points.
+    """
+    N, P = len(motion.a), CHECK_POINTS.size
+    k = np.repeat(np.arange(N), P)
+    theta = np.tile(CHECK_POINTS, N)
+    h = np.diff(motion.s)
+    s = motion.s[k] + theta * h[k]
+    x = (1.0 - theta) * motion.x[k] + theta * motion.x[k + 1]
+    m, b, g = pd.evaluate(s)
+    tau = m * motion.a[k][:, None] + b * x[:, None] + g
+    over = np.max(np.maximum(tau / pd.tau_hi, tau / pd.tau_lo), axis=1)
+    over = (np.maximum(over, x / pd.x_max_velocity(s)) - 1.0).reshape(N, P)
+    worst = np.argsort(-over, axis=1)[:, :CHECK_ADDED]
+    top = over[np.arange(N), worst[:, 0]]
+    bad = np.flatnonzero(top > LIMIT_TOLERANCE)
+    # the motion moves where it is held back: the neighbours' worst points too
+    bad = np.unique(np.clip(np.concatenate([bad - 1, bad, bad + 1]), 0, N - 1))
+    return (np.repeat(bad, CHECK_ADDED), CHECK_POINTS[worst[bad]].ravel(),
+            float(max(np.max(top), 0.0)))
+
+
+def _solve(P, q, A, b, cones, deadline):
+    """Clarabel with the settings of _CLARABEL_LADDER tried in turn: (z, status kept);
+    DirectFailure if none is accepted."""
+    errors = []
     for options in _CLARABEL_LADDER:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
@@ -76,15 +145,9 @@ def solve_direct(pd, eps, deadline=None, nodes=None):
         result = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
         status = str(result.status)
         if status in _ACCEPTED:
-            solution = result
-            break
+            return np.asarray(result.x), _ACCEPTED[status]
         errors.append(f'status {status}')
-    if solution is None:
-        raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
-    x = np.concatenate([[0.0], np.maximum(np.asarray(solution.x[:nx]), 0.0), [0.0]])
-    motion = GridMotion(pd.s[nodes], x)
-    motion.solver_status = _ACCEPTED[status]
-    return motion
+    raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
 
 
 # Clarabel's statuses kept ('almost solved' is reported: the cost of the motion is
@@ -115,11 +178,14 @@ class _Rows:
                                  shape=(self.n, nz)).tocsr()
 
 
-def _socp(pd, eps2, nodes):
+def _socp(pd, eps2, nodes, extra=None):
     """
     The second-order cone program in Clarabel's form: minimise q.z subject to
     A z + s = b, s in the cones. z = (x_1..x_N-1, c_1..c_N-1, v, w[, e]), on the grid
-    points pd.s[nodes].
+    points pd.s[nodes]. extra: None (the limits at the grid points only), or (interval
+    indices, theta in (0, 1)) of points inside intervals where the torque and velocity
+    limits are to hold too (the velocity limits then also at every eighth of every
+    interval).
     """
     s = pd.s[nodes]
     N = len(s) - 1
@@ -148,23 +214,48 @@ def _socp(pd, eps2, nodes):
     # velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
     # exceed it); only bounds that can bind: far above the torque-limited speed they
     # would only add large numbers to the problem
-    x_vel = pd.x_max_velocity()[nodes][1:-1]
-    x_torque = pd.max_velocity_curve(velocity_limits=False)[nodes][1:-1] ** 2
-    binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque))
-    if binding.size:  # rows scaled to O(1)
-        lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)
-    # torque limits at both ends of every interval, rows scaled to O(1)
-    for j in range(n):
-        sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
-        for node, at_left in ((k, True), (k + 1, False)):
-            m, bb, g = (sc * pd.m[nodes[node], j], sc * pd.b[nodes[node], j],
-                        sc * pd.g[nodes[node], j])
-            # tau = m (x_k+1 - x_k) / (2 h) + b x_node + g
-            cl = -m / (2 * h) + (bb if at_left else 0.0)
-            cr = m / (2 * h) + (0.0 if at_left else bb)
-            terms = node_terms(cl, cr)
-            lin.add(N, terms, sc * pd.tau_hi[j] - g)
-            lin.add(N, [(c, -v) for c, v in terms], g - sc * pd.tau_lo[j])
+    x_torque = pd.max_velocity_curve(velocity_limits=False)[nodes] ** 2
+    x_torque = np.minimum(x_torque[:-1], x_torque[1:])
+
+    def limits_at(on, theta, mbg, xv):
+        """Rows of the torque limits (mbg = (m, b, g) there, or None: none) and the
+        velocity limit (xv there) at theta = sigma / h of the intervals on, where x =
+        (1 - theta) x_k + theta x_k+1 and sdd = (x_k+1 - x_k) / (2 h) (rows scaled to
+        O(1))."""
+        hl, hr, hk = has_l[on], has_r[on], h[on]
+
+        def terms(cl, cr):
+            return [(np.where(hl, left[on], 0), np.where(hl, cl, 0.0)),
+                    (np.where(hr, right[on], 0), np.where(hr, cr, 0.0))]
+        for j in range(n if mbg is not None else 0):
+            sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
+            m, bb, g = (sc * v[:, j] for v in mbg)
+            t = terms(-m / (2 * hk) + (1.0 - theta) * bb, m / (2 * hk) + theta * bb)
+            lin.add(on.size, t, sc * pd.tau_hi[j] - g)
+            lin.add(on.size, [(c, -v) for c, v in t], g - sc * pd.tau_lo[j])
+        sel = np.flatnonzero(np.isfinite(xv) & (xv < 4.0 * x_torque[on]) &
+                             ((theta > 0) | hl) & ((theta < 1) | hr))   # x_0 = x_N = 0
+        if sel.size:
+            on, theta, xv = on[sel], np.broadcast_to(theta, hl.shape)[sel], xv[sel]
+            hl, hr = has_l[on], has_r[on]
+            lin.add(sel.size, terms((1.0 - theta) / xv, theta / xv), 1.0)
+
+    # torque limits at both ends of every interval, the velocity limits at every node
+    x_vel = pd.x_max_velocity()[nodes]
+    for theta, at in ((0.0, nodes[:-1]), (1.0, nodes[1:])):
+        limits_at(k, np.full(N, theta), (pd.m[at], pd.b[at], pd.g[at]),
+                  x_vel[:-1] if theta == 0.0 else np.full(N, np.inf))
+    if extra is not None:
+        # the velocity limit curve min_j (v_j / q_j')^2 bends (and has kinks where the
+        # binding joint changes) between the nodes, where x is linear: its eighths too;
+        # then the points of extra, torque and velocity
+        on = np.repeat(k, EIGHTHS.size)
+        theta = np.tile(EIGHTHS, N)
+        limits_at(on, theta, None, pd.x_max_velocity(s[on] + theta * h[on]))
+        on, theta = extra
+        if on.size:
+            at = s[on] + theta * h[on]
+            limits_at(on, theta, pd.evaluate(at), pd.x_max_velocity(at))
     soc = _Rows()
     # c_k^2 <= x_k: (x_k + 1, 2 c_k, x_k - 1) in the cone
     for col_terms, rhs in (([(ix, -1.0)], 1.0), ([(ic, -2.0)], 0.0), ([(ix, -1.0)], -1.0)):

@@ -135,12 +135,23 @@ class PathDynamics:
             out += [der[:, :n], der[:, n:2 * n], der[:, 2 * n:3 * n]]
         return out
 
-    def x_max_velocity(self):
-        """Bound on sd^2 from the joint velocity limits, on the grid (N+1,); inf if none."""
+    def x_max_velocity(self, s=None):
+        """
+        Bound on sd^2 from the joint velocity limits, on the grid (N+1,) or at the path
+        parameters s (K,) (q' from its spline, exact); inf if none.
+        """
+        if s is None:
+            dq, size = self.dq, len(self.s)
+        else:
+            s = np.asarray(s, dtype=float)
+            k = self.interval(s)
+            d = (s - self.s[k])[:, None]
+            c = self.coef[k][:, :, 3 * self.n:4 * self.n]
+            dq, size = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3])), len(s)
         if self.v_max is None:
-            return np.full(len(self.s), np.inf)
+            return np.full(size, np.inf)
         with np.errstate(divide='ignore'):
-            r = (self.v_max[None, :] / np.abs(self.dq)) ** 2
+            r = (self.v_max[None, :] / np.abs(dq)) ** 2
         return r.min(axis=1)
 
     def u_bounds(self, m, b, g, x):

@@ -629,12 +629,16 @@ class Planner:
                                      model.velocity_limits)):
             k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
             if ratio[k, j] > 1.0 + GRID_LIMIT_SLACK:
-                # TOPP-RA and direct hold the limits at their grid points: between them the
-                # torque (nonlinear in s) and the speed can pass a limit
+                # TOPP-RA holds the limits at its grid points: between them the torque
+                # (nonlinear in s) and the speed can pass a limit; direct checks them
+                # between its grid points too, a few rounds at most
+                holds = ('holds the limits at its grid points' if used != 'direct' else
+                         'checks its limits between its grid points, and its last check '
+                         'round left this')
                 notes.append(f'WARNING: at t = {traj.t[k]:.4g} s joint '
                              f'{model.joint_names[j]!r} is {100 * (ratio[k, j] - 1):.2g} % beyond '
-                             f'its {kind} limit {_fmt(limits[j])} ({used} holds the limits at '
-                             f'its grid points; raise grid_points)')
+                             f'its {kind} limit {_fmt(limits[j])} ({used} {holds}; raise '
+                             'grid_points)')
         t_f = motion.duration
         diag['gap_to_time_optimal'] = gap = t_f / topp.duration - 1.0
         if gap >= 0 or used == 'toppra':
@@ -798,13 +802,15 @@ class Planner:
     @staticmethod
     def _direct(pd, eps, diag, deadline, settings):
         try:
-            motion = solve_direct(pd, eps, deadline)
+            motion = solve_direct(pd, eps, deadline, exact_limits=True)
         except DirectFailure as exc:
             if deadline is not None and time.monotonic() >= deadline:
                 raise PlanningError(_out_of_time(deadline, settings,
                                                  f'in the direct method: {exc}')) from None
             raise PlanningError(f'direct method: {exc}') from None
-        diag['direct_solver_status'] = motion.solver_status
+        diag.update(direct_solver_status=motion.solver_status,
+                    direct_check_rounds=motion.check_rounds,
+                    direct_limit_excess=motion.limit_excess)
         return motion
 
     # ------------------------------------------------------------ feasibility

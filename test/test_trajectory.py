@@ -98,13 +98,13 @@ def test_published_samples_are_the_reported_motion(panda_node, ur5_node, robot, 
                     assert abs(J / limit - 1) < 2e-5, (eps2, J, costs, limit)
             else:
                 # direct's motion has a constant sdd per grid interval: its acceleration jumps
-                # between samples, and its limits hold at its grid points (between them the
-                # excess is second order in the spacing: up to 0.5 % measured here)
+                # between samples; its limits are checked inside its intervals too (within
+                # 1e-4; without the checks up to 0.5 % was measured here between grid points)
                 assert np.max(_interval_hull_error(t, qd, qdd)) < 0.05 * scale
                 quadrature = 3.0 * eps2 * _trapezoid_error(f, t) / r.cost
                 assert abs(J / r.cost - 1) < 2e-5 + quadrature, (eps2, J, r.cost, quadrature)
-                assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 5e-3
-                assert np.max(np.abs(qd) / sub.velocity_limits) <= 1 + 1e-2
+                assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 2e-4
+                assert np.max(np.abs(qd) / sub.velocity_limits) <= 1 + 2e-4
     # the paths where pmp answers above eps^2 = 1e-4 (README: where it does not)
     if (robot, label) != ('panda', 'walk 20'):
         assert answered[:2] == ['pmp', 'pmp'], answered

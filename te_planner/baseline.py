@@ -7,7 +7,8 @@ m, b, g that every method here uses) as a toppra ``LinearConstraint``, so the
 inverse dynamics is evaluated once per grid point, not once per toppra call.
 Velocity limits become a bound on sd^2. Interpolation discretisation is used
 (constraints at both ends of each interval), which is the more accurate of
-toppra's two schemes.
+toppra's two schemes; for an answer (exact_limits) the limits are held inside the
+intervals too.
 """
 
 import logging
@@ -46,11 +47,23 @@ class _PathAdapter(AbstractGeometricPath):
 
 
 class _PathDynamicsConstraint(LinearConstraint):
-    """Torque limits (and velocity limits as an sd^2 bound) from tabulated path dynamics."""
+    """
+    Torque limits (and velocity limits as an sd^2 bound) from tabulated path dynamics, in
+    the interpolation scheme (one sdd u per interval, x = sd^2 linear in s on it) and
+    inside the intervals too.
 
-    def __init__(self, pd):
+    At theta = sigma / h of interval i, x = x_i + 2 theta h u, so the torque m u + b x + g
+    there is a_i u + b_i x + c_i with a_i = m + 2 theta h b, b_i = b, c_i = g (m, b, g at
+    that point), linear in stage i's (u, x) like the limits at its ends: toppra's
+    interpolation scheme is the pair theta = 0, 1. Torques are held at theta = 0, 1/2, 1
+    and at the thetas of ``extra`` ((N,) arrays, one theta per interval each), the speed
+    at the nodes (x bound) and every eighth of every interval (rows x(theta) / xv <= 1).
+    """
+
+    def __init__(self, pd, extra=None):
         super().__init__()
         self._pd = pd
+        self._extra = extra             # None: the limits at the grid points only
         self.identical = True
         self.set_discretization_type(DiscretizationType.Interpolation)
 
@@ -61,28 +74,81 @@ class _PathDynamicsConstraint(LinearConstraint):
         pd = self._pd
         if len(gridpoints) != len(pd.s) or not np.allclose(gridpoints, pd.s):
             raise ValueError('toppra grid must be the path-dynamics grid')
-        n = pd.n
-        F = np.vstack([np.eye(n), -np.eye(n)])
-        h = np.concatenate([pd.tau_hi, -pd.tau_lo])
+        n, N = pd.n, len(pd.s) - 1
+        h = np.diff(pd.s)
+        blocks = []                         # (a, b, c) (N + 1, n) of each torque point
+        blocks.append((pd.m, pd.b, pd.g))
+        nxt = [np.zeros((N + 1, n)) for _ in range(3)]
+        nxt[0][:-1] = pd.m[1:] + 2 * h[:, None] * pd.b[1:]
+        nxt[1][:-1], nxt[2][:-1] = pd.b[1:], pd.g[1:]
+        blocks.append(tuple(nxt))
+        for theta in [] if self._extra is None else [np.full(N, 0.5)] + self._extra:
+            m, b, g = pd.evaluate(pd.s[:-1] + theta * h)
+            blk = [np.zeros((N + 1, n)) for _ in range(3)]
+            blk[0][:-1] = m + (2 * theta * h)[:, None] * b
+            blk[1][:-1], blk[2][:-1] = b, g
+            blocks.append(tuple(blk))
+        a = np.hstack([blk[0] for blk in blocks])
+        b = np.hstack([blk[1] for blk in blocks])
+        c = np.hstack([blk[2] for blk in blocks])
+        P = len(blocks)
+        F = np.kron(np.eye(P), np.vstack([np.eye(n), -np.eye(n)]))
+        g = np.tile(np.concatenate([pd.tau_hi, -pd.tau_lo]), P)
+        if pd.v_max is not None and self._extra is not None:
+            # x(theta) / xv(s_theta) <= 1 at the eighths
+            theta = EIGHTHS
+            s = (pd.s[:-1, None] + theta * h[:, None]).ravel()
+            inv = np.zeros((N + 1, theta.size))
+            with np.errstate(divide='ignore'):
+                inv[:-1] = np.minimum(1.0 / pd.x_max_velocity(s), 1e12).reshape(N, -1)
+            a = np.hstack([a, inv * np.concatenate([2 * h, [0.0]])[:, None] * theta])
+            b = np.hstack([b, inv])
+            c = np.hstack([c, np.zeros_like(inv)])
+            F = np.block([[F, np.zeros((F.shape[0], theta.size))],
+                          [np.zeros((theta.size, F.shape[1])), np.eye(theta.size)]])
+            g = np.concatenate([g, np.ones(theta.size)])
         xb = pd.x_max_velocity()
         xbound = np.column_stack([np.zeros_like(xb), np.minimum(xb, 1e12)])
-        a, b, c, F, h, _, _ = canlinear_colloc_to_interpolate(pd.m, pd.b, pd.g, F, h, None, None,
-                                                              pd.s, identical=True)
-        return a, b, c, F, h, None, xbound  # toppra's order: ..., ubound, xbound
+        return a, b, c, F, g, None, xbound  # toppra's order: ..., ubound, xbound
 
 
-def solve_time_optimal(path, pd):
+EIGHTHS = np.arange(1, 8) / 8.0
+# the motion's torques and speeds are checked at CHECK_POINTS of every interval; where one
+# is beyond a limit by more than LIMIT_TOLERANCE (relative) the worst point of every
+# interval becomes a torque point too and TOPP-RA runs again, CHECK_ROUNDS times at most
+CHECK_POINTS = np.arange(1, 32) / 32.0
+LIMIT_TOLERANCE = 1e-4
+CHECK_ROUNDS = 2
+
+
+def solve_time_optimal(path, pd, exact_limits=False):
     """
     Time-optimal rest-to-rest motion along ``path`` under the limits in ``pd``.
 
+    exact_limits: kept between the grid points too (_PathDynamicsConstraint with its
+    interior points; motion.check_rounds: the TOPP-RA runs after the first,
+    motion.limit_excess: the largest excess left at the check points); else at the grid
+    points only (the baseline of every plan: its time and its motion as a guess).
     Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA finds the path not
     controllable (no admissible motion).
     """
-    algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd)], _PathAdapter(path),
-                                   gridpoints=pd.s, solver_wrapper='seidel')
-    _, sd, _ = algo.compute_parameterization(0.0, 0.0)
-    if sd is None or not np.all(np.isfinite(sd)):
-        return None
-    x = sd ** 2
-    x[0] = x[-1] = 0.0
-    return GridMotion(pd.s, x)
+    extra = [] if exact_limits else None
+    for rounds in range(CHECK_ROUNDS + 1 if exact_limits else 1):
+        algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd, extra)],
+                                       _PathAdapter(path), gridpoints=pd.s,
+                                       solver_wrapper='seidel')
+        _, sd, _ = algo.compute_parameterization(0.0, 0.0)
+        if sd is None or not np.all(np.isfinite(sd)):
+            return None
+        x = sd ** 2
+        x[0] = x[-1] = 0.0
+        motion = GridMotion(pd.s, x)
+        if not exact_limits:
+            break
+        over = motion.limit_excess(pd, CHECK_POINTS)
+        motion.check_rounds = rounds
+        motion.limit_excess = float(max(np.max(over), 0.0))
+        if motion.limit_excess <= LIMIT_TOLERANCE:
+            break
+        extra.append(CHECK_POINTS[np.argmax(over, axis=1)])
+    return motion

@@ -108,16 +108,8 @@ def _beyond_limits(pd, motion):
     limit between its grid points: (interval indices, theta) of the points to add, and the
     largest relative excess at the check points.
     """
-    N, P = len(motion.a), CHECK_POINTS.size
-    k = np.repeat(np.arange(N), P)
-    theta = np.tile(CHECK_POINTS, N)
-    h = np.diff(motion.s)
-    s = motion.s[k] + theta * h[k]
-    x = (1.0 - theta) * motion.x[k] + theta * motion.x[k + 1]
-    m, b, g = pd.evaluate(s)
-    tau = m * motion.a[k][:, None] + b * x[:, None] + g
-    over = np.max(np.maximum(tau / pd.tau_hi, tau / pd.tau_lo), axis=1)
-    over = (np.maximum(over, x / pd.x_max_velocity(s)) - 1.0).reshape(N, P)
+    over = motion.limit_excess(pd, CHECK_POINTS)
+    N = len(over)
     worst = np.argsort(-over, axis=1)[:, :CHECK_ADDED]
     top = over[np.arange(N), worst[:, 0]]
     bad = np.flatnonzero(top > LIMIT_TOLERANCE)

@@ -639,6 +639,8 @@ class Planner:
                              f'{model.joint_names[j]!r} is {100 * (ratio[k, j] - 1):.2g} % beyond '
                              f'its {kind} limit {_fmt(limits[j])} ({used} {holds}; raise '
                              'grid_points)')
+        if used == 'toppra':
+            topp = motion        # the time-optimal answer, its limits held inside intervals
         t_f = motion.duration
         diag['gap_to_time_optimal'] = gap = t_f / topp.duration - 1.0
         if gap >= 0 or used == 'toppra':
@@ -687,7 +689,19 @@ class Planner:
                 n.append('eps = 0: time-optimal (TOPP-RA)' if e == 0 else
                          f'eps = {e:g} gives eps^2 = {e ** 2:g}, below the smallest normal '
                          'double: planned as the time-optimal problem (TOPP-RA)')
-            return base.topp, 'toppra', d, n
+            # the answer keeps the limits between the grid points too (the baseline, the
+            # time-optimal time of every plan, holds them at the grid points)
+            motion = solve_time_optimal(base.path, base.pd, exact_limits=True)
+            if motion is None:
+                n.append('TOPP-RA with the limits held inside its grid intervals too found '
+                         'no motion: answered with them held at its grid points only')
+                return base.topp, 'toppra', d, n
+            d.update(toppra_check_rounds=motion.check_rounds,
+                     toppra_limit_excess=motion.limit_excess)
+            n.append(f'limits kept inside the grid intervals too (TOPP-RA with them at the '
+                     f'grid points only, the time-optimal baseline of other plans: '
+                     f'{_fmt(base.topp.duration)} s)')
+            return motion, 'toppra', d, n
         if method == 'pmp':
             motion, used = self._pmp(base, e, settings, deadline, d, n, warm)
             return motion, used, d, n

@@ -59,6 +59,23 @@ class GridMotion:
         s = self.s[k] + self.sd_nodes[k] * tau + 0.5 * a * tau ** 2
         return s, sd, a
 
+    def limit_excess(self, pd, theta):
+        """
+        How far the torques and speeds are beyond the limits of pd inside every interval,
+        at the fractions theta (P,) of it: (N, P), relative (<= 0 where they are kept).
+        Inside interval k, x = sd^2 is linear in s and sdd constant; the torque is from the
+        path-dynamics splines of pd (on a grid holding this one's).
+        """
+        N, P = len(self.a), len(theta)
+        k = np.repeat(np.arange(N), P)
+        th = np.tile(theta, N)
+        s = self.s[k] + th * np.diff(self.s)[k]
+        x = (1.0 - th) * self.x[k] + th * self.x[k + 1]
+        m, b, g = pd.evaluate(s)
+        tau = m * self.a[k][:, None] + b * x[:, None] + g
+        over = np.max(np.maximum(tau / pd.tau_hi, tau / pd.tau_lo), axis=1)
+        return (np.maximum(over, x / pd.x_max_velocity(s)) - 1.0).reshape(N, P)
+
     def energy(self, pd):
         """Integral of tau^T tau dt [N^2 m^2 s] with tau from the path-dynamics splines."""
         tq = self.t[:-1, None] + self.dt[:, None] * _GL_X[None, :]

@@ -256,33 +256,38 @@ def test_the_largest_eps_on_the_panda(panda):
     assert d.success and abs(r.cost / d.cost - 1) < 1e-3, (r.cost, d.cost)
 
 
+@pytest.mark.parametrize('method', ['direct', 'toppra'])
 @pytest.mark.parametrize('robot, k, seed, passes', [('panda', 20, 20, True), ('ur5', 20, 20, True),
                                                    ('ur5', 7, 3, False)])
-def test_direct_keeps_the_limits_between_its_grid_points(panda, ur5, robot, k, seed, passes):
+def test_answers_keep_the_limits_between_grid_points(panda, ur5, robot, k, seed, passes, method):
     """
-    Near the time optimum (eps^2 = 1e-5) the direct method answers on real arms. Its motion
-    has a constant sdd per grid interval; between the grid points a torque (nonlinear in s)
-    or a speed (the velocity limit curve bends and has kinks) can pass a limit. The torques
-    and speeds are checked inside every interval and the limits added where one passes:
+    Near the time optimum (eps^2 = 1e-5, where direct answers on real arms) and at eps = 0
+    (TOPP-RA). Both motions have a constant sdd per grid interval; between the grid points
+    a torque (nonlinear in s) or a speed (the velocity limit curve bends and has kinks) can
+    pass a limit. Both answers hold the limits inside every interval too (docs/method.md):
     the motion, sampled every 0.2 ms and its efforts from inverse dynamics, keeps them
     within 2e-4 (relative; the checks' tolerance is 1e-4). On the two 20-waypoint walks
-    (passes) the same request without the checks (solve_direct on the same grid) passes a
-    limit by more than 1e-3: the checks are what keeps them.
+    (passes) the same solvers holding the limits at the grid points only (solve_direct as
+    the seeds use it; the time-optimal baseline of the plan) pass a limit by more than
+    1e-3: the interior limits are what keeps them.
     """
+    from te_planner.baseline import solve_time_optimal
     from te_planner.direct import solve_direct
     from te_planner.sampling import sample_trajectory
     model = panda if robot == 'panda' else ur5
     names = model.joint_names[:7] if robot == 'panda' else model.joint_names
     sub = model.subset(names)
     w = random_walk_waypoints(model, names, k, seed)
-    eps2 = 1e-5
-    r = Planner(model).plan(names, w, eps2 ** 0.5, 'direct')
-    assert r.success, r.message
+    eps = 1e-5 ** 0.5 if method == 'direct' else 0.0
+    r = Planner(model).plan(names, w, eps, method)
+    assert r.success and r.method == method, r.message
 
     def excess(motion):
         tr = sample_trajectory(sub, r.path, motion, 2e-4)
         return max(np.max(np.abs(tr.tau) / sub.torque_limits),
                    np.max(np.abs(tr.qd) / sub.velocity_limits)) - 1.0
-    assert excess(r.motion) < 2e-4, (excess(r.motion), r.diagnostics['direct_check_rounds'])
+    assert excess(r.motion) < 2e-4, (excess(r.motion), r.message)
     if passes:
-        assert excess(solve_direct(r.path_dynamics, eps2 ** 0.5)) > 1e-3
+        at_nodes = (solve_direct(r.path_dynamics, eps) if method == 'direct' else
+                    solve_time_optimal(r.path, r.path_dynamics))
+        assert excess(at_nodes) > 1e-3

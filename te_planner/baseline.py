@@ -114,41 +114,50 @@ class _PathDynamicsConstraint(LinearConstraint):
 
 EIGHTHS = np.arange(1, 8) / 8.0
 # the motion's torques and speeds are checked at CHECK_POINTS of every interval; where one
-# is beyond a limit by more than LIMIT_TOLERANCE (relative) the worst point of every
-# interval becomes a torque point too and TOPP-RA runs again, CHECK_ROUNDS times at most
-CHECK_POINTS = np.arange(1, 32) / 32.0
+# is beyond a limit by more than LIMIT_TOLERANCE (relative) TOPP-RA runs with the interior
+# points, then with the worst point of every interval added, CHECK_ROUNDS times at most
+CHECK_POINTS = np.arange(1, 16) / 16.0
 LIMIT_TOLERANCE = 1e-4
 CHECK_ROUNDS = 2
 
 
-def solve_time_optimal(path, pd, exact_limits=False):
+def solve_time_optimal(path, pd, exact_limits=False, at_nodes=None):
     """
     Time-optimal rest-to-rest motion along ``path`` under the limits in ``pd``.
 
-    exact_limits: kept between the grid points too (_PathDynamicsConstraint with its
-    interior points; motion.check_rounds: the TOPP-RA runs after the first,
-    motion.limit_excess: the largest excess left at the check points); else at the grid
-    points only (the baseline of every plan: its time and its motion as a guess).
-    Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA finds the path not
-    controllable (no admissible motion).
+    exact_limits: kept between the grid points too. The motion with the limits at the grid
+    points (at_nodes, if it was computed already) is checked at CHECK_POINTS of every
+    interval; where it is beyond a limit by more than LIMIT_TOLERANCE, TOPP-RA runs again
+    with the interior points of _PathDynamicsConstraint and the worst point of every
+    interval, and again with the worst points of the last run added while an excess is left
+    (CHECK_ROUNDS times at most;
+    motion.check_rounds: the runs after the first, motion.limit_excess: the largest excess
+    left). Else the limits at the grid points only (the baseline of every plan: its time
+    and its motion as a guess). Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA
+    finds the path not controllable (no admissible motion).
     """
-    extra = [] if exact_limits else None
-    for rounds in range(CHECK_ROUNDS + 1 if exact_limits else 1):
-        algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd, extra)],
-                                       _PathAdapter(path), gridpoints=pd.s,
-                                       solver_wrapper='seidel')
-        _, sd, _ = algo.compute_parameterization(0.0, 0.0)
-        if sd is None or not np.all(np.isfinite(sd)):
-            return None
-        x = sd ** 2
-        x[0] = x[-1] = 0.0
-        motion = GridMotion(pd.s, x)
+    extra = None
+    for rounds in range(CHECK_ROUNDS + 2 if exact_limits else 1):
+        if rounds == 0 and at_nodes is not None:
+            motion = at_nodes
+        else:
+            algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd, extra)],
+                                           _PathAdapter(path), gridpoints=pd.s,
+                                           solver_wrapper='seidel')
+            _, sd, _ = algo.compute_parameterization(0.0, 0.0)
+            if sd is None or not np.all(np.isfinite(sd)):
+                return None
+            x = sd ** 2
+            x[0] = x[-1] = 0.0
+            motion = GridMotion(pd.s, x)
         if not exact_limits:
-            break
+            return motion
         over = motion.limit_excess(pd, CHECK_POINTS)
-        motion.check_rounds = rounds
-        motion.limit_excess = float(max(np.max(over), 0.0))
-        if motion.limit_excess <= LIMIT_TOLERANCE:
+        excess = float(max(np.max(over), 0.0))
+        if excess <= LIMIT_TOLERANCE or rounds == CHECK_ROUNDS + 1:
             break
-        extra.append(CHECK_POINTS[np.argmax(over, axis=1)])
+        extra = (extra or []) + [CHECK_POINTS[np.argmax(over, axis=1)]]
+    if motion is at_nodes:          # kept as it is: the baseline's own object stays clean
+        motion = GridMotion(motion.s, motion.x)
+    motion.check_rounds, motion.limit_excess = rounds, excess
     return motion

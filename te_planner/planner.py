@@ -691,7 +691,8 @@ class Planner:
                          'double: planned as the time-optimal problem (TOPP-RA)')
             # the answer keeps the limits between the grid points too (the baseline, the
             # time-optimal time of every plan, holds them at the grid points)
-            motion = solve_time_optimal(base.path, base.pd, exact_limits=True)
+            motion = solve_time_optimal(base.path, base.pd, exact_limits=True,
+                                        at_nodes=base.topp)
             if motion is None:
                 n.append('TOPP-RA with the limits held inside its grid intervals too found '
                          'no motion: answered with them held at its grid points only')

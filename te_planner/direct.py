@@ -206,48 +206,50 @@ def _socp(pd, eps2, nodes, extra=None):
     # velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
     # exceed it); only bounds that can bind: far above the torque-limited speed they
     # would only add large numbers to the problem
+    x_vel = pd.x_max_velocity()[nodes][1:-1]
     x_torque = pd.max_velocity_curve(velocity_limits=False)[nodes] ** 2
-    x_torque = np.minimum(x_torque[:-1], x_torque[1:])
-
-    def limits_at(on, theta, mbg, xv):
-        """Rows of the torque limits (mbg = (m, b, g) there, or None: none) and the
-        velocity limit (xv there) at theta = sigma / h of the intervals on, where x =
-        (1 - theta) x_k + theta x_k+1 and sdd = (x_k+1 - x_k) / (2 h) (rows scaled to
-        O(1))."""
-        hl, hr, hk = has_l[on], has_r[on], h[on]
-
-        def terms(cl, cr):
-            return [(np.where(hl, left[on], 0), np.where(hl, cl, 0.0)),
-                    (np.where(hr, right[on], 0), np.where(hr, cr, 0.0))]
-        for j in range(n if mbg is not None else 0):
-            sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
-            m, bb, g = (sc * v[:, j] for v in mbg)
-            t = terms(-m / (2 * hk) + (1.0 - theta) * bb, m / (2 * hk) + theta * bb)
-            lin.add(on.size, t, sc * pd.tau_hi[j] - g)
-            lin.add(on.size, [(c, -v) for c, v in t], g - sc * pd.tau_lo[j])
-        sel = np.flatnonzero(np.isfinite(xv) & (xv < 4.0 * x_torque[on]) &
-                             ((theta > 0) | hl) & ((theta < 1) | hr))   # x_0 = x_N = 0
-        if sel.size:
-            on, theta, xv = on[sel], np.broadcast_to(theta, hl.shape)[sel], xv[sel]
-            hl, hr = has_l[on], has_r[on]
-            lin.add(sel.size, terms((1.0 - theta) / xv, theta / xv), 1.0)
-
-    # torque limits at both ends of every interval, the velocity limits at every node
-    x_vel = pd.x_max_velocity()[nodes]
-    for theta, at in ((0.0, nodes[:-1]), (1.0, nodes[1:])):
-        limits_at(k, np.full(N, theta), (pd.m[at], pd.b[at], pd.g[at]),
-                  x_vel[:-1] if theta == 0.0 else np.full(N, np.inf))
+    binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque[1:-1]))
+    if binding.size:  # rows scaled to O(1)
+        lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)
+    # torque limits at both ends of every interval, rows scaled to O(1)
+    for j in range(n):
+        sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
+        for node, at_left in ((k, True), (k + 1, False)):
+            m, bb, g = (sc * pd.m[nodes[node], j], sc * pd.b[nodes[node], j],
+                        sc * pd.g[nodes[node], j])
+            # tau = m (x_k+1 - x_k) / (2 h) + b x_node + g
+            cl = -m / (2 * h) + (bb if at_left else 0.0)
+            cr = m / (2 * h) + (0.0 if at_left else bb)
+            terms = node_terms(cl, cr)
+            lin.add(N, terms, sc * pd.tau_hi[j] - g)
+            lin.add(N, [(c, -v) for c, v in terms], g - sc * pd.tau_lo[j])
     if extra is not None:
-        # the velocity limit curve min_j (v_j / q_j')^2 bends (and has kinks where the
-        # binding joint changes) between the nodes, where x is linear: its eighths too;
-        # then the points of extra, torque and velocity
-        on = np.repeat(k, EIGHTHS.size)
-        theta = np.tile(EIGHTHS, N)
-        limits_at(on, theta, None, pd.x_max_velocity(s[on] + theta * h[on]))
-        on, theta = extra
-        if on.size:
+        # inside the intervals, at theta = sigma / h: x = (1 - theta) x_k + theta x_k+1 and
+        # the same sdd, so the limits there are rows on x_k, x_k+1 too. The velocity limit
+        # curve min_j (v_j / q_j')^2 bends (and has kinks where the binding joint
+        # changes): the speed at every eighth; then the points of extra, torque and speed
+        x_torque = np.minimum(x_torque[:-1], x_torque[1:])
+
+        def limits_at(on, theta, mbg):
             at = s[on] + theta * h[on]
-            limits_at(on, theta, pd.evaluate(at), pd.x_max_velocity(at))
+            hl, hr, hk = has_l[on], has_r[on], h[on]
+
+            def terms(cl, cr, sel=slice(None)):
+                return [(np.where(hl, left[on], 0)[sel], np.where(hl, cl, 0.0)[sel]),
+                        (np.where(hr, right[on], 0)[sel], np.where(hr, cr, 0.0)[sel])]
+            for j in range(n if mbg else 0):
+                sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
+                m, bb, g = (sc * v[:, j] for v in pd.evaluate(at))
+                t = terms(-m / (2 * hk) + (1.0 - theta) * bb, m / (2 * hk) + theta * bb)
+                lin.add(on.size, t, sc * pd.tau_hi[j] - g)
+                lin.add(on.size, [(c, -v) for c, v in t], g - sc * pd.tau_lo[j])
+            xv = pd.x_max_velocity(at)
+            sel = np.flatnonzero(np.isfinite(xv) & (xv < 4.0 * x_torque[on]))
+            if sel.size:
+                lin.add(sel.size, terms((1.0 - theta) / xv, theta / xv, sel), 1.0)
+        limits_at(np.repeat(k, EIGHTHS.size), np.tile(EIGHTHS, N), False)
+        if extra[0].size:
+            limits_at(extra[0], extra[1], True)
     soc = _Rows()
     # c_k^2 <= x_k: (x_k + 1, 2 c_k, x_k - 1) in the cone
     for col_terms, rhs in (([(ix, -1.0)], 1.0), ([(ic, -2.0)], 0.0), ([(ix, -1.0)], -1.0)):

@@ -16,10 +16,9 @@ import logging
 import numpy as np
 import toppra
 from toppra.constraint import DiscretizationType, LinearConstraint
-from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 from toppra.interpolator import AbstractGeometricPath
 
-from .sampling import GridMotion
+from .sampling import EIGHTHS, GridMotion
 
 logging.getLogger('toppra').setLevel(logging.ERROR)
 
@@ -112,7 +111,6 @@ class _PathDynamicsConstraint(LinearConstraint):
         return a, b, c, F, g, None, xbound  # toppra's order: ..., ubound, xbound
 
 
-EIGHTHS = np.arange(1, 8) / 8.0
 # the motion's torques and speeds are checked at CHECK_POINTS of every interval; where one
 # is beyond a limit by more than LIMIT_TOLERANCE (relative) TOPP-RA runs with the interior
 # points, then with the worst point of every interval added, CHECK_ROUNDS times at most

@@ -31,7 +31,7 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from .sampling import GridMotion
+from .sampling import EIGHTHS, GridMotion
 
 
 # Clarabel settings tried in turn. A smaller static regularisation than the
@@ -91,11 +91,10 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
     return motion
 
 
-# exact_limits: the velocity limits hold at these fractions of every interval (theta =
-# sigma / h, besides its ends); the torques and speeds are checked at CHECK_POINTS, and
-# where one is beyond a limit by more than LIMIT_TOLERANCE (relative) the CHECK_ADDED
-# worst of that interval and its neighbours become constraints, CHECK_ROUNDS times at most
-EIGHTHS = np.arange(1, 8) / 8.0
+# exact_limits: the velocity limits hold at EIGHTHS of every interval from the start; the
+# torques and speeds are checked at CHECK_POINTS, and where one is beyond a limit by more
+# than LIMIT_TOLERANCE (relative) the CHECK_ADDED worst of that interval and its neighbours
+# become constraints, CHECK_ROUNDS times at most
 CHECK_POINTS = np.arange(1, 32) / 32.0
 CHECK_ADDED = 3
 LIMIT_TOLERANCE = 1e-4

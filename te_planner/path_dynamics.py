@@ -154,26 +154,6 @@ class PathDynamics:
             r = (self.v_max[None, :] / np.abs(dq)) ** 2
         return r.min(axis=1)
 
-    def x_max_velocity_around(self, points=8):
-        """
-        Per grid node, the least velocity bound on sd^2 over the intervals on both sides of
-        it (the nodes and ``points`` - 1 equally spaced points inside each interval): a
-        motion with sd^2 linear between the nodes and at most this at every node keeps
-        the velocity limits between the nodes too (to the resolution of the points), where
-        x_max_velocity at the nodes alone lets it pass them where the bound bends.
-        """
-        x = self.x_max_velocity()
-        if self.v_max is None:
-            return x
-        theta = np.arange(1, points) / points
-        h = np.diff(self.s)
-        inner = self.x_max_velocity((self.s[:-1, None] + theta * h[:, None]).ravel())
-        per = np.minimum(inner.reshape(len(h), -1).min(axis=1), np.minimum(x[:-1], x[1:]))
-        out = x.copy()
-        out[:-1] = np.minimum(out[:-1], per)
-        out[1:] = np.minimum(out[1:], per)
-        return out
-
     def u_bounds(self, m, b, g, x):
         """Bounds (u_lo, u_hi) on sdd from the torque limits at sd^2 = x; arrays (K,)."""
         rest = b * x[:, None] + g

@@ -629,16 +629,13 @@ class Planner:
                                      model.velocity_limits)):
             k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
             if ratio[k, j] > 1.0 + GRID_LIMIT_SLACK:
-                # TOPP-RA holds the limits at its grid points: between them the torque
-                # (nonlinear in s) and the speed can pass a limit; direct checks them
-                # between its grid points too, a few rounds at most
-                holds = ('holds the limits at its grid points' if used != 'direct' else
-                         'checks its limits between its grid points, and its last check '
-                         'round left this')
+                # direct and TOPP-RA hold the limits at their grid points and, checking
+                # between them a few rounds at most, inside their intervals: what is left
                 notes.append(f'WARNING: at t = {traj.t[k]:.4g} s joint '
                              f'{model.joint_names[j]!r} is {100 * (ratio[k, j] - 1):.2g} % beyond '
-                             f'its {kind} limit {_fmt(limits[j])} ({used} {holds}; raise '
-                             'grid_points)')
+                             f'its {kind} limit {_fmt(limits[j])} ({used} checks its limits '
+                             'between its grid points a few rounds at most, and this is what '
+                             'its last round left; raise grid_points)')
         if used == 'toppra':
             topp = motion        # the time-optimal answer, its limits held inside intervals
         t_f = motion.duration

@@ -21,6 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# the fractions of a grid interval where the direct method and TOPP-RA bound the speed of
+# an answer from the start (the velocity limit curve bends, and has kinks where the binding
+# joint changes, between the grid points)
+EIGHTHS = np.arange(1, 8) / 8.0
+
 # Gauss-Legendre nodes and weights on [0, 1] for the energy quadrature
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)

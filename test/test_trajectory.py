@@ -5,7 +5,7 @@ the UR5 (torque-bound arcs near the time optimum), paths of 5 to 200 waypoints, 
 from 1e-2 to 1e-5, 1 ms samples. Per sample: efforts are inverse dynamics of (q, qd, qdd);
 accelerations are the derivative of the velocities; the cost from the samples is the
 reported cost; torques and velocities within the limits. Where pmp answers, its cost is
-the converged direct optimum.
+the converged direct optimum. The time-optimal answer (TOPP-RA) likewise.
 """
 
 import numpy as np
@@ -105,6 +105,18 @@ def test_published_samples_are_the_reported_motion(panda_node, ur5_node, robot, 
                 assert abs(J / r.cost - 1) < 2e-5 + quadrature, (eps2, J, r.cost, quadrature)
                 assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 2e-4
                 assert np.max(np.abs(qd) / sub.velocity_limits) <= 1 + 2e-4
+        # and the time-optimal answer (TOPP-RA, eps = 0): its limits are held inside its
+        # grid intervals too; its sdd jumps at grid points like direct's
+        r = client.plan(names, w, 0.0, 'toppra', timeout=180)
+        assert r.success and r.method == 'toppra', r.message
+        assert r.motion_time == r.time_optimal_time and r.cost == r.motion_time
+        t, q, qd, qdd = check_contract(r.trajectory, w, period=PERIOD, model=_Full(sub),
+                                       effort=False)
+        tau = np.array([p.effort for p in r.trajectory.points])
+        np.testing.assert_allclose(tau, sub.rnea_many(q, qd, qdd), atol=1e-8)
+        assert np.max(_interval_hull_error(t, qd, qdd)) < 0.05 * np.max(np.abs(qdd))
+        assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 2e-4
+        assert np.max(np.abs(qd) / sub.velocity_limits) <= 1 + 2e-4
     # the paths where pmp answers above eps^2 = 1e-4 (README: where it does not)
     if (robot, label) != ('panda', 'walk 20'):
         assert answered[:2] == ['pmp', 'pmp'], answered

@@ -421,8 +421,10 @@ def _descent(prob, Z, R, J, rscale):
     alpha = 1.0
     for _ in range(12):
         Rn, out_n = prob.residual(Z + alpha * step)
-        if Rn is not None and np.linalg.norm(Rn / rscale) < norm0 * (1.0 - 1e-4 * alpha):
-            return Z + alpha * step, Rn, out_n
+        # a trial far off can overflow the norm: inf, a step not taken
+        with np.errstate(over='ignore'):
+            if Rn is not None and np.linalg.norm(Rn / rscale) < norm0 * (1.0 - 1e-4 * alpha):
+                return Z + alpha * step, Rn, out_n
         alpha *= 0.5
     return None
 

@@ -18,7 +18,7 @@ import toppra
 from toppra.constraint import DiscretizationType, LinearConstraint
 from toppra.interpolator import AbstractGeometricPath
 
-from .sampling import EIGHTHS, GridMotion
+from .sampling import EIGHTHS, LIMIT_TOLERANCE, GridMotion
 
 logging.getLogger('toppra').setLevel(logging.ERROR)
 
@@ -75,18 +75,18 @@ class _PathDynamicsConstraint(LinearConstraint):
             raise ValueError('toppra grid must be the path-dynamics grid')
         n, N = pd.n, len(pd.s) - 1
         h = np.diff(pd.s)
-        blocks = []                         # (a, b, c) (N + 1, n) of each torque point
-        blocks.append((pd.m, pd.b, pd.g))
-        nxt = [np.zeros((N + 1, n)) for _ in range(3)]
-        nxt[0][:-1] = pd.m[1:] + 2 * h[:, None] * pd.b[1:]
-        nxt[1][:-1], nxt[2][:-1] = pd.b[1:], pd.g[1:]
-        blocks.append(tuple(nxt))
-        for theta in [] if self._extra is None else [np.full(N, 0.5)] + self._extra:
-            m, b, g = pd.evaluate(pd.s[:-1] + theta * h)
+
+        def inside(theta, m, b, g):
+            """(a, b, c) (N + 1, n) of the torque at theta (N,) of every interval, with m,
+            b, g there (N, n); the last stage has no interval (zero: 0 <= the limits)."""
             blk = [np.zeros((N + 1, n)) for _ in range(3)]
             blk[0][:-1] = m + (2 * theta * h)[:, None] * b
             blk[1][:-1], blk[2][:-1] = b, g
-            blocks.append(tuple(blk))
+            return blk
+        # (a, b, c) of each torque point: the node, the next node (theta = 1), the interior
+        blocks = [(pd.m, pd.b, pd.g), inside(np.ones(N), pd.m[1:], pd.b[1:], pd.g[1:])]
+        for theta in [] if self._extra is None else [np.full(N, 0.5)] + self._extra:
+            blocks.append(inside(theta, *pd.evaluate(pd.s[:-1] + theta * h)))
         a = np.hstack([blk[0] for blk in blocks])
         b = np.hstack([blk[1] for blk in blocks])
         c = np.hstack([blk[2] for blk in blocks])
@@ -115,7 +115,6 @@ class _PathDynamicsConstraint(LinearConstraint):
 # is beyond a limit by more than LIMIT_TOLERANCE (relative) TOPP-RA runs with the interior
 # points, then with the worst point of every interval added, CHECK_ROUNDS times at most
 CHECK_POINTS = np.arange(1, 16) / 16.0
-LIMIT_TOLERANCE = 1e-4
 CHECK_ROUNDS = 2
 
 

@@ -31,7 +31,7 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from .sampling import EIGHTHS, GridMotion
+from .sampling import EIGHTHS, LIMIT_TOLERANCE, GridMotion
 
 
 # Clarabel settings tried in turn. A smaller static regularisation than the
@@ -97,7 +97,6 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
 # become constraints, CHECK_ROUNDS times at most
 CHECK_POINTS = np.arange(1, 32) / 32.0
 CHECK_ADDED = 3
-LIMIT_TOLERANCE = 1e-4
 CHECK_ROUNDS = 3
 
 

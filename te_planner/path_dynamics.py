@@ -123,17 +123,23 @@ class PathDynamics:
 
         With derivative=True also their s-derivatives (six arrays).
         """
+        n = self.n
+        val, der = self._splines(s, slice(0, 3 * n), derivative)
+        out = [val[:, :n], val[:, n:2 * n], val[:, 2 * n:3 * n]]
+        if derivative:
+            out += [der[:, :n], der[:, n:2 * n], der[:, 2 * n:3 * n]]
+        return out
+
+    def _splines(self, s, cols, derivative=False):
+        """Values (K, cols) of the splines' columns cols at s (K,), and their s-derivatives
+        (None unless derivative)."""
         s = np.asarray(s, dtype=float)
         k = self.interval(s)
         d = (s - self.s[k])[:, None]
-        c = self.coef[k]
+        c = self.coef[k][:, :, cols]
         val = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
-        n = self.n
-        out = [val[:, :n], val[:, n:2 * n], val[:, 2 * n:3 * n]]
-        if derivative:
-            der = c[:, 1] + d * (2 * c[:, 2] + 3 * d * c[:, 3])
-            out += [der[:, :n], der[:, n:2 * n], der[:, 2 * n:3 * n]]
-        return out
+        der = c[:, 1] + d * (2 * c[:, 2] + 3 * d * c[:, 3]) if derivative else None
+        return val, der
 
     def x_max_velocity(self, s=None):
         """
@@ -141,15 +147,11 @@ class PathDynamics:
         parameters s (K,) (q' from its spline, exact); inf if none.
         """
         if s is None:
-            dq, size = self.dq, len(self.s)
+            dq = self.dq
         else:
-            s = np.asarray(s, dtype=float)
-            k = self.interval(s)
-            d = (s - self.s[k])[:, None]
-            c = self.coef[k][:, :, 3 * self.n:4 * self.n]
-            dq, size = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3])), len(s)
+            dq = self._splines(s, slice(3 * self.n, 4 * self.n))[0]
         if self.v_max is None:
-            return np.full(size, np.inf)
+            return np.full(len(dq), np.inf)
         with np.errstate(divide='ignore'):
             r = (self.v_max[None, :] / np.abs(dq)) ** 2
         return r.min(axis=1)

@@ -631,11 +631,12 @@ class Planner:
             if ratio[k, j] > 1.0 + GRID_LIMIT_SLACK:
                 # direct and TOPP-RA hold the limits at their grid points and, checking
                 # between them a few rounds at most, inside their intervals: what is left
+                why = (f'{used} checks its limits between its grid points a few rounds at '
+                       'most, and this is what its last round left; '
+                       if used in ('direct', 'toppra') else '')
                 notes.append(f'WARNING: at t = {traj.t[k]:.4g} s joint '
                              f'{model.joint_names[j]!r} is {100 * (ratio[k, j] - 1):.2g} % beyond '
-                             f'its {kind} limit {_fmt(limits[j])} ({used} checks its limits '
-                             'between its grid points a few rounds at most, and this is what '
-                             'its last round left; raise grid_points)')
+                             f'its {kind} limit {_fmt(limits[j])} ({why}raise grid_points)')
         if used == 'toppra':
             topp = motion        # the time-optimal answer, its limits held inside intervals
         t_f = motion.duration

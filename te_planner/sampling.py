@@ -25,6 +25,9 @@ import numpy as np
 # an answer from the start (the velocity limit curve bends, and has kinks where the binding
 # joint changes, between the grid points)
 EIGHTHS = np.arange(1, 8) / 8.0
+# how far (relative) a direct or TOPP-RA answer may be beyond a limit between its grid
+# points before the limits are added there and it is solved again
+LIMIT_TOLERANCE = 1e-4
 
 # Gauss-Legendre nodes and weights on [0, 1] for the energy quadrature
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)

@@ -79,10 +79,10 @@ def _zero_inertia_path(arm):
 def test_zero_inertia_point_against_direct(arm):
     """
     m_1(s) crosses zero, and there the maximum velocity curve dips (joint 1's limit bounds
-    sd, not sdd). At eps^2 >= 1e-3 the optimum stays below the dip and pmp solves it, with
-    few arcs and no chattering; at smaller eps^2 it touches the curve at the dip, which the
-    shooting does not solve (README, Limitations): the answer says so, comes from direct,
-    and is the optimum.
+    sd, not sdd). At eps^2 >= 1e-3 the optimum stays below the dip, with few arcs and no
+    chattering; at smaller eps^2 it rides joint 1's torque limit through the bottom of the
+    dip, the singular point, which pmp solves by cutting the path there. Every answer is
+    pmp's, and the optimum.
     """
     path, pd = _zero_inertia_path(arm)
     m1 = pd.m[:, 0]
@@ -94,22 +94,24 @@ def test_zero_inertia_point_against_direct(arm):
     for eps2 in (0.01, 0.001, 3e-4, 1e-4):
         r = Planner(arm).plan(['joint1', 'joint2'], path.waypoints, eps2 ** 0.5, 'pmp')
         assert r.success, r.message
+        assert r.method == 'pmp', r.message
+        m = r.motion
         if eps2 >= 1e-3:
-            assert r.method == 'pmp', r.message
+            assert 'singular' not in r.diagnostics['shooting'], r.message
             assert len(r.diagnostics['arcs']) <= 3, r.diagnostics['arcs']
             step = np.max(np.abs(np.diff(r.trajectory.tau, axis=0)) / arm.torque_limits)
             assert step < 0.1          # per 10 ms sample: no chattering
         else:
-            assert 'answered by direct' in r.message, r.message
+            assert '1 singular points' in r.diagnostics['shooting'], r.message
             # on the plan's own grid: the speed reaches the bottom of the dip
             own = r.path_dynamics.max_velocity_curve(velocity_limits=False)
             k = 50 + int(np.argmin(own[50:-50]))
-            assert 0.99 < np.sqrt(r.motion.x[k]) / own[k] <= 1 + 1e-6
-        costs, limit, _ = direct_converged(arm, path.waypoints, eps2)
-        assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
-        # direct holds the limits at its grid points (3e-6 above between them, measured)
-        slack = 1e-6 if r.method == 'pmp' else 1e-4
-        assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + slack
+            sd = np.interp(r.path_dynamics.s[k], m.y[:, 0], m.y[:, 1])
+            assert 0.99 < sd / own[k] <= 1 + 1e-6
+        # first order near the dip: grids fine enough for its extrapolation to hold to 2e-5
+        costs, limit, _ = direct_converged(arm, path.waypoints, eps2, (800, 1600, 3200))
+        assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
+        assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + 1e-6
 
 
 @pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),

@@ -97,7 +97,19 @@ def _multiple(p):
         except PmpFailure:
             pass                    # from the seed, as without a warm start
     guess, arcs = p.seed()
-    return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
+    singular = multiple.singular_points(p.pd, guess)
+    if not singular:
+        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
+    # cut at the singular points the seed passes through; without the cuts if that fails
+    try:
+        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline,
+                              p.tol, singular=singular)
+    except PmpFailure as exc:
+        first = f'cut at {len(singular)} singular points: {exc}'
+    try:
+        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
+    except PmpFailure as exc:
+        raise PmpFailure(f'{first}; without the cuts: {exc}') from None
 
 
 def _phases(p):

@@ -37,6 +37,7 @@ the path's inertia is low, so a segment must be short there.
 import time
 import warnings
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import sparse
@@ -81,9 +82,18 @@ class _Seed:
 class _Problem:
     """The junctions, the unknowns and the residual of one multiple-shooting problem."""
 
-    def __init__(self, pd, rpd, eps2, nodes, dt, max_steps, deadline):
-        """nodes: [(s, kind, joint)] sorted by s; the last one (fixed) is the meeting."""
+    def __init__(self, pd, rpd, eps2, nodes, dt, max_steps, deadline, start=None, end=None):
+        """
+        nodes: [(s, kind, joint)] sorted by s; the last one (fixed) is the meeting. start,
+        end: None (the motion starts, ends at rest at s = 0, the path's end), or (s, sd), a
+        singular point the piece starts or ends at (singular_points): segment 0 then
+        starts there with the unknown lam2 (lam1 from H = 0), the last one is shot
+        backwards from there.
+        """
         self.pd, self.rpd, self.eps2 = pd, rpd, eps2
+        self.start, self.end = start, end
+        self.s_a = 0.0 if start is None else start[0]
+        self.s_b = pd.length if end is None else end[0]
         self.nodes = list(nodes)
         self.M = len(nodes) + 1                    # segments
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
@@ -91,7 +101,8 @@ class _Problem:
         self.lam2_T = initial_costate(rpd, eps2)[0]
         self.vst = pd.velocity_state()
         self.shots = 0
-        # Z = [lam1_0, unknowns of junctions 1..M-2, lam1_T]; cols[i - 1] = (first, count)
+        # Z = [lam1_0, unknowns of junctions 1..M-2, lam1_T] (lam2 at a singular start or
+        # end instead of lam1, in the forward path's convention); cols[i - 1] = (first, count)
         self.cols, c = [], 1
         for _, kind, _ in self.nodes[:-1]:
             n = 1 if kind == BOUNDARY else 2
@@ -125,7 +136,10 @@ class _Problem:
         back = np.zeros(M, np.bool_)
         joint = np.full(M, -1, np.int64)
         s0, a, lam2, lam1, target = (np.zeros(M) for _ in range(5))
-        kind[0], lam1[0], lam2[0] = K.SEG_REST, Z[0], self.lam2_0
+        if self.start is None:
+            kind[0], lam1[0], lam2[0] = K.SEG_REST, Z[0], self.lam2_0
+        else:
+            kind[0], (s0[0], a[0]), lam2[0] = K.SEG_FIXED, self.start, Z[0]
         for i in range(1, M - 1):
             s, kd, j = self.nodes[i - 1]
             c, _ = self.cols[i - 1]
@@ -136,8 +150,14 @@ class _Problem:
                 a[i], lam2[i] = Z[c], Z[c + 1]
         for i in range(M - 1):
             target[i] = self.position(i + 1, Z)
-        kind[M - 1], back[M - 1], lam1[M - 1], lam2[M - 1] = K.SEG_REST, True, Z[-1], self.lam2_T
-        target[M - 1] = self.pd.length - self.nodes[-1][0]
+        L = self.pd.length
+        back[M - 1] = True
+        if self.end is None:
+            kind[M - 1], lam1[M - 1], lam2[M - 1] = K.SEG_REST, Z[-1], self.lam2_T
+        else:       # on the reversed path, lam2 changes sign
+            kind[M - 1], s0[M - 1], a[M - 1], lam2[M - 1] = (K.SEG_FIXED, L - self.end[0],
+                                                             self.end[1], -Z[-1])
+        target[M - 1] = L - self.nodes[-1][0]
         return kind, back, joint, s0, a, lam2, lam1, target
 
     def shoot(self, arrays, soft=True):
@@ -196,7 +216,10 @@ class _Problem:
         kind, back, joint, s0, a, lam2, lam1, target = arrays
         i = self.column_junction(c)
         if i == 0 or i == self.M - 1:
-            lam1[r] = Zc[c]
+            if (self.start if i == 0 else self.end) is None:
+                lam1[r] = Zc[c]
+            else:
+                lam2[r] = Zc[c] if i == 0 else -Zc[c]
             return
         c0, _ = self.cols[i - 1]
         if sg == i - 1:                  # the previous segment: its target is this position
@@ -268,20 +291,69 @@ class _Problem:
         raise PmpFailure('a segment fails on both sides of the current iterate')
 
 
+SINGULAR_OFFSET = 1e-4    # pieces end and start this far (of the path's length) from one
+BRIDGE_NODES = 9          # nodes of the motion between them
+# a zero-inertia point counts as one the optimum passes through where the seed's speed there
+# is within this of the singular speed (the seed, a coarse direct solution, is this close)
+SINGULAR_MARGIN = 0.05
+
+
+def singular_points(pd, guess):
+    """
+    The singular points of pd that the grid motion ``guess`` (the seed) passes through:
+    [(s, sd)], increasing in s.
+
+    Where joint j's inertia term m_j(s) crosses zero, its torque b_j x + g_j (x = sd^2)
+    does not depend on sdd, so its limit bounds x there: x <= x*. A motion riding joint j's
+    torque limit through that point must pass it at x* exactly, with the singular slope,
+    and no other motion on that limit does: along the limit, x' = 2 (tau_lim - b_j x -
+    g_j) / m_j, whose solutions near the point leave x* like |s - s*|^p with
+    p = 2 b_j / m_j'; for real arms p is about -2 (b = M q'' + C(q') q' and m' = M' q' +
+    M q'' nearly agree), so every other solution runs off. Shooting towards the point is
+    then unstable, and shooting away from it stable, on both sides. Such a point is listed
+    where x* is admissible (the other joints' torques and the velocity limits allow it) and
+    the seed's x there is within SINGULAR_MARGIN of x*.
+    """
+    found = []
+    for j in range(pd.n):
+        mj = pd.m[:, j]
+        for k in np.flatnonzero(mj[:-1] * mj[1:] < 0):
+            s = brentq(lambda x: pd.evaluate(np.array([x]))[0][0, j], pd.s[k], pd.s[k + 1],
+                       xtol=1e-14 * pd.length)
+            m, b, g = (v[0] for v in pd.evaluate(np.array([s])))
+            if b[j] == 0.0:
+                continue
+            x = ((pd.tau_hi[j] if b[j] > 0 else pd.tau_lo[j]) - g[j]) / b[j]
+            if not 0.0 < x <= float(pd.x_max_velocity(np.array([s]))[0]):
+                continue
+            m_others = m.copy()
+            m_others[j] = 0.0           # joint j bounds x here, not sdd
+            lo, hi = pd.u_bounds(m_others[None], b[None], g[None], np.array([x]))
+            x_seed = float(np.interp(s, guess.s, guess.x))
+            if lo[0] <= hi[0] and x_seed >= (1.0 - SINGULAR_MARGIN) * x:
+                # the singular slope: d/ds (m_j u + b_j x + g_j) = 0 at m_j = 0, x' = 2 u
+                dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
+                found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j))
+    return sorted(found)
+
+
 def lam2_of_control(pd, eps2, s, sd, u):
     """lam2 whose interior control (the unclipped minimiser of H) at (s, sd) is u."""
     m, b, g = (x[0] for x in pd.evaluate(np.array([float(s)])))
     return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
 
 
-def _place(pd, seed, n_seg):
+def _place(pd, seed, n_seg, s_a=0.0, s_b=None):
     """
-    Junctions [(s, kind, joint)] at equal fractions of the seed's time: an entry and an exit
-    for each velocity arc of the seed, boundary junctions inside it, fixed ones elsewhere
-    (none within half a seed interval of an arc's ends); the last one fixed (the meeting).
+    Junctions [(s, kind, joint)] at equal fractions of the seed's time between s_a and s_b
+    (default: the whole path): an entry and an exit for each velocity arc of the seed,
+    boundary junctions inside it, fixed ones elsewhere (none within half a seed interval
+    of an arc's ends); the last one fixed (the meeting).
     """
     g = seed.guess
-    s_q = g.state(g.duration * np.arange(1, n_seg) / n_seg)[0]
+    s_b = pd.length if s_b is None else s_b
+    t_a, t_b = np.interp([s_a, s_b], g.s, g.t)
+    s_q = g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0]
     margin = 0.5 * float(np.max(np.diff(g.s)))
     nodes = []
     for a, b, j in seed.arcs:
@@ -292,24 +364,24 @@ def _place(pd, seed, n_seg):
                 nodes.append((s, BOUNDARY, seed.arc_at(s)))
             continue
         nodes.append((s, FIXED, -1))
-    return _with_meeting(pd, sorted(nodes))
+    return _with_meeting(s_b, sorted(nodes))
 
 
-def _with_meeting(pd, nodes):
+def _with_meeting(s_b, nodes):
     if nodes[-1][1] != FIXED:
-        nodes.append((0.5 * (nodes[-1][0] + pd.length), FIXED, -1))
+        nodes.append((0.5 * (nodes[-1][0] + s_b), FIXED, -1))
     return nodes
 
 
-def _split(pd, seed, nodes, bad):
+def _split(seed, nodes, bad, s_a, s_b):
     """The junctions with one more in the middle of each failing segment."""
-    pos = [0.0] + [s for s, _, _ in nodes] + [pd.length]
+    pos = [s_a] + [s for s, _, _ in nodes] + [s_b]
     new = list(nodes)
     for i in bad:
         s = 0.5 * (pos[i] + pos[i + 1])
         j = seed.arc_at(s)
         new.append((s, FIXED if j < 0 else BOUNDARY, j))
-    return _with_meeting(pd, sorted(new))
+    return _with_meeting(s_b, sorted(new))
 
 
 def lam2_scale(pd, eps2, u_scale):
@@ -347,10 +419,16 @@ def _initial(prob, seed):
             rscale[c - 1], rscale[c] = (V, us) if kind == ENTRY else (ls, ls)
     s_m = prob.nodes[-1][0]
     rscale[-2], rscale[-1] = seed.sd(s_m), ls
-    # lam1 at both ends: each end segment alone brought to the seed's speed at its junction
-    for col, seg, s_j in ((0, 0, prob.nodes[0][0]), (prob.nz - 1, prob.M - 1, s_m)):
-        Z[col] = _end_lam1(prob, Z, col, seg, seed.sd(s_j))
-        zscale[col] = abs(Z[col]) + 1e-9
+    # lam1 at both ends: each end segment alone brought to the seed's speed at its junction;
+    # at a singular end, lam2 whose interior control is the seed's (the control is
+    # continuous through a singular point, on its torque bound and at the minimiser of H)
+    for col, seg, s_j, end in ((0, 0, prob.nodes[0][0], prob.start),
+                               (prob.nz - 1, prob.M - 1, s_m, prob.end)):
+        if end is None:
+            Z[col] = _end_lam1(prob, Z, col, seg, seed.sd(s_j))
+            zscale[col] = abs(Z[col]) + 1e-9
+        else:
+            Z[col], zscale[col] = lam2_of_control(pd, eps2, end[0], end[1], seed.u(end[0])), ls
     return Z, zscale, rscale
 
 
@@ -430,26 +508,97 @@ def _descent(prob, Z, R, J, rscale):
 
 
 def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6,
-          max_refine=6):
+          max_refine=6, singular=()):
     """
     The optimum by multiple shooting from the grid motion ``guess`` (a coarse direct
     solution) with its velocity arcs ``arcs`` [(s_first, s_last, joint)]: Newton on a
     quarter of the steps, then on all (step T / n_steps, T the seed's duration; shorter
     where the kernel's error control asks). Returns a PmpSolution; raises PmpFailure.
+
+    singular: [(s, sd)], singular points the optimum passes through (singular_points):
+    the path is cut there into pieces solved one by one, each from and to its ends' states.
     """
     h = float(np.max(np.diff(guess.s)))
     # the seed's touches (arcs of one or two nodes) are left out: an arc is added where the
     # motion without them breaks the limit
     arcs = [(a, b, j) for a, b, j in arcs if b - a > h]
+    T = guess.duration
+    # the pieces end and start SINGULAR_OFFSET (of the path's length) before and after each
+    # singular point, on its singular slope, and a bridge joins them
+    d = SINGULAR_OFFSET * pd.length
+    sides = [_singular_state(pd, p, -d) for p in singular]
+    ends = [None] + [_singular_state(pd, p, d) for p in singular]
+    sides.append(None)
+    parts, hmax, merit, shots, M, n_arcs = [], 0.0, 0.0, 0, 0, 0
+    for k, (start, end) in enumerate(zip(ends, sides)):
+        s_a = 0.0 if start is None else start[0]
+        s_b = pd.length if end is None else end[0]
+        n_piece = n_seg if not singular else max(8, int(round(n_seg * np.ptp(
+            np.interp([s_a, s_b], guess.s, guess.t)) / T)))
+        piece = [(max(a, s_a), min(b, s_b), j) for a, b, j in arcs if a < s_b and b > s_a]
+        prob, Z, out, pmerit, warm, pparts, phmax = _piece(
+            pd, eps2, guess, piece, h, n_piece, n_steps, deadline, tol, max_refine, start, end)
+        if k:
+            parts.append(_bridge(pd, eps2, singular[k - 1], d))
+        parts += pparts
+        hmax, merit = max(hmax, phmax), max(merit, pmerit)
+        shots, M = shots + prob.shots, M + prob.M
+        n_arcs += sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
+        if k == 0:
+            lam1 = float(Z[0])
+    motion = shot_motion(pd, eps2, *join(parts))
+    method = (f'multiple shooting ({M} segments' + (f', {n_arcs} velocity arcs' if n_arcs else '')
+              + (f', {len(singular)} singular points' if singular else '') + ')')
+    sol = PmpSolution(motion=motion, lam1=lam1, lam2=prob.lam2_0, residual=merit,
+                      max_abs_H=hmax, shots=shots, method=method)
+    sol.restart = None if singular else warm
+    return sol
+
+
+def _singular_state(pd, point, ds):
+    """(s, sd) ds from the singular point (s*, x*, u*, joint), on its singular slope."""
+    s, x, u, _ = point
+    return s + ds, float(np.sqrt(x + 2.0 * u * ds))
+
+
+def _bridge(pd, eps2, point, d):
+    """
+    The motion from d before the singular point to d after it, as a recorded piece for
+    common.join: on the singular slope (x = x* + 2 u* (s - s*), sdd = u*), at BRIDGE_NODES
+    nodes, each with the costates whose interior control is u* (H = 0).
+    """
+    s_star, x_star, u_star, _ = point
+    s = s_star + np.linspace(-d, d, BRIDGE_NODES)
+    sd = np.sqrt(x_star + 2.0 * u_star * (s - s_star))
+    t = np.concatenate([[0.0], np.cumsum(2.0 * np.diff(s) / (sd[:-1] + sd[1:]))])
+    m, b, g = pd.evaluate(s)
+    tau = m * u_star + b * (sd ** 2)[:, None] + g
+    tt = np.sum(tau ** 2, axis=1)
+    lam2 = -2.0 * eps2 * np.sum(m * tau, axis=1)          # dH/du = 0
+    lam1 = -(1.0 + eps2 * tt + lam2 * u_star) / sd         # H = 0
+    E = np.concatenate([[0.0], np.cumsum(0.5 * (tt[:-1] + tt[1:]) * np.diff(t))])
+    y = np.column_stack([s, sd, lam1, lam2, E])
+    u = np.full(len(s), u_star)
+    dy = np.column_stack([sd, u, np.zeros(len(s)), np.zeros(len(s)), tt])
+    return t, y, dy, u, np.full(len(s), K.INTERIOR), np.zeros(len(s)), -1
+
+
+def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, start, end):
+    """One piece of the path (from start to end, None: rest), its velocity arcs added where
+    its motion breaks a limit: (problem, Z, arrivals, merit, Warm, parts, max |H|)."""
     tried = []
     for _ in range(4):
-        try:
-            return _solve_arcs(pd, eps2, guess, _merged(arcs), n_seg, n_steps, deadline, tol,
-                               max_refine)
-        except _Excess as exc:
-            # the optimum rides a limit the seed did not: add that arc and solve again
-            tried.append(f'{exc.joint} at s = {exc.s:.4g}')
-            arcs = arcs + [_new_arc(arcs, exc.s, exc.joint, h)]
+        prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, _merged(arcs), n_seg,
+                                                n_steps, deadline, tol, max_refine, start,
+                                                end)
+        parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
+        over = velocity_excess(pd, SimpleNamespace(y=np.concatenate([p[1] for p in parts])),
+                               tol)
+        if over is None:
+            return prob, Z, out, merit, warm, parts, hmax
+        # the optimum rides a limit the seed did not: add that arc and solve again
+        tried.append(f'{over[1]} at s = {over[0]:.4g}')
+        arcs = arcs + [_new_arc(arcs, over[0], over[1], h)]
     raise PmpFailure('its motion still breaks velocity limits after adding arcs for '
                      + ', '.join(tried))
 
@@ -472,14 +621,6 @@ def _new_arc(arcs, s, joint, h):
     return lo, hi, joint
 
 
-class _Excess(Exception):
-    """The converged motion breaks joint's velocity limit at s."""
-
-    def __init__(self, s, joint):
-        super().__init__(s, joint)
-        self.s, self.joint = s, joint
-
-
 def _merged(arcs):
     """Arcs sorted by s, overlapping ones of the same joint merged."""
     out = []
@@ -491,19 +632,23 @@ def _merged(arcs):
     return out
 
 
-def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine):
+def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
+                start=None, end=None):
+    """Newton on the junctions of one piece: (problem, Z, arrivals, merit, Warm)."""
     seed = _Seed(guess, arcs)
     rpd = pd.reversed()
     T = guess.duration
-    nodes = _place(pd, seed, n_seg)
+    s_a = 0.0 if start is None else start[0]
+    s_b = pd.length if end is None else end[0]
+    nodes = _place(pd, seed, n_seg, s_a, s_b)
     for _ in range(max_refine + 1):
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
-                        deadline)
+                        deadline, start, end)
         Z, zscale, rscale = _initial(prob, seed)
         ok = prob.reached(prob.shoot(prob.arrays(Z)))
         if np.all(ok):
             break
-        nodes = _split(pd, seed, nodes, np.flatnonzero(~ok))
+        nodes = _split(seed, nodes, np.flatnonzero(~ok), s_a, s_b)
     else:
         raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
     Z, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
@@ -512,11 +657,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     ls = lam2_scale(pd, eps2, seed.u_scale)
     warm = Warm(nodes=nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
                 lam2_r=rscale == ls, T=T, eps2=eps2, u_scale=seed.u_scale)
-    sol = _finish(prob, Z, out, merit, warm)
-    over = velocity_excess(pd, sol.motion, tol)
-    if over is not None:
-        raise _Excess(*over)
-    return sol
+    return prob, Z, out, merit, warm
 
 
 @dataclass
@@ -559,18 +700,26 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
 
 
 def _finish(prob, Z, out, merit, warm):
-    """The solution at the converged Z, once its shots hold without SOFT mode."""
-    strict = prob.shoot(prob.arrays(Z), soft=False)
-    if not np.all(prob.reached(strict)) or not np.allclose(strict, out, rtol=1e-9, atol=0):
-        raise PmpFailure('the converged motion leaves the admissible region (above the '
-                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
-    sol = _assemble(prob, Z, out, warm.u_scale, merit)
+    """The solution of a whole path (rest to rest) at the converged Z."""
+    parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
+    n_arcs = sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
+    sol = PmpSolution(motion=shot_motion(prob.pd, prob.eps2, *join(parts)), lam1=float(Z[0]),
+                      lam2=prob.lam2_0, residual=merit, max_abs_H=hmax, shots=prob.shots,
+                      method=f'multiple shooting ({prob.M} segments'
+                             + (f', {n_arcs} velocity arcs)' if n_arcs else ')'))
     sol.restart = warm
     return sol
 
 
-def _assemble(prob, Z, out, u_scale, merit):
-    """Record every segment of the converged solution, check its multipliers and join it."""
+def _strict_parts(prob, Z, out, u_scale):
+    """
+    The recorded segments of the converged Z, once its shots hold without SOFT mode, their
+    multipliers checked: (parts for common.join, max |H|).
+    """
+    strict = prob.shoot(prob.arrays(Z), soft=False)
+    if not np.all(prob.reached(strict)) or not np.allclose(strict, out, rtol=1e-9, atol=0):
+        raise PmpFailure('the converged motion leaves the admissible region (above the '
+                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
     pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
     parts, hmax = [], 0.0
@@ -596,12 +745,7 @@ def _assemble(prob, Z, out, u_scale, merit):
             H = H[::-1]
         parts.append((t, y, dy, u, arc, H, joint if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY)
                       else -1))
-    motion = shot_motion(pd, eps2, *join(parts))
-    n_arcs = sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
-    return PmpSolution(motion=motion, lam1=float(Z[0]), lam2=prob.lam2_0, residual=merit,
-                       max_abs_H=hmax, shots=prob.shots,
-                       method=f'multiple shooting ({prob.M} segments'
-                              + (f', {n_arcs} velocity arcs)' if n_arcs else ')'))
+    return parts, hmax
 
 
 def _check_multiplier(pd, eps2, y, joint, u_scale):

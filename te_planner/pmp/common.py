@@ -308,12 +308,27 @@ def pd_dq(pd, s):
 def velocity_excess(pd, motion, tol):
     """(s, joint) where the motion's nodes break a velocity limit most, if by more than tol;
     None if they keep every limit."""
+    over = velocity_excesses(pd, motion.y, tol)
+    return over[0] if over else None
+
+
+def velocity_excesses(pd, y, tol):
+    """
+    Where the nodes y (K, 5) break velocity limits by more than tol: [(s, joint)], the
+    worst node of each run of nodes beyond the same joint's limit, the worst run first.
+    """
     if pd.v_max is None:
-        return None
-    s, sd = motion.y[:, 0], motion.y[:, 1]
+        return []
+    s, sd = y[:, 0], y[:, 1]
     ratio = np.abs(pd_dq(pd, s)) * sd[:, None] / pd.v_max
-    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    return (float(s[k]), int(j)) if ratio[k, j] > 1 + tol else None
+    runs = []
+    for j in range(pd.n):
+        beyond = np.flatnonzero(ratio[:, j] > 1 + tol)
+        for run in np.split(beyond, np.flatnonzero(np.diff(beyond) > 1) + 1):
+            if run.size:
+                k = run[np.argmax(ratio[run, j])]
+                runs.append((ratio[k, j], float(s[k]), j))
+    return [(s_k, j) for _, s_k, j in sorted(runs, reverse=True)]
 
 
 def seed_arcs(pd, guess, margin=1e-3):

@@ -47,6 +47,7 @@ STEP_TOL = 1e-7    # local error indicator bound of a step (relative), see shoot
 DENSE_SUB = 4      # sub-steps of a node interval when a sample is integrated inside it
 
 VELOCITY = 2       # arc code: on a velocity boundary
+RIDE_SLACK = 1e-6  # a forced ride may pass a torque limit by this (relative to its sdd)
 
 # vst[n + 1], the mode of a shot, a sum of flags: DETECT stops it where it crosses a
 # velocity limit (VEL_CROSSED); FORCE keeps it on the boundary it starts on (vst[n])
@@ -173,7 +174,11 @@ def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, de
         # control would go faster (its multiplier -(dL/du + lam2) >= 0)
         ub = _boundary_slope(vst[bj], val[3 * n + bj], val[4 * n + bj]) * sd
         mode = int(vst[n + 1])
-        if (u_int >= ub or mode & FORCE) and ((lo <= ub <= hi) or mode & FORCE and mode & SOFT):
+        # a ridden boundary that exits onto a torque limit meets it at the exit, up to the
+        # junction residual: riding it there is not leaving the limits
+        slack = RIDE_SLACK * (abs(ub) + 1.0) if mode & FORCE else 0.0
+        if (u_int >= ub or mode & FORCE) and ((lo - slack <= ub <= hi + slack)
+                                              or mode & FORCE and mode & SOFT):
             for i in range(n):
                 tau[i] = val[i] * ub + val[n + i] * x + val[2 * n + i]
             return ub, VELOCITY, n + bj, k

@@ -37,7 +37,6 @@ the path's inertia is low, so a segment must be short there.
 import time
 import warnings
 from dataclasses import dataclass, replace
-from types import SimpleNamespace
 
 import numpy as np
 from scipy import sparse
@@ -47,10 +46,14 @@ from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from . import kernel as K
 from .common import (PmpFailure, PmpSolution, PlanningTimeout, initial_costate, integrate,
-                     join, recorded, shot_motion, velocity_excess)
+                     join, recorded, shot_motion, velocity_excesses)
 
 FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
-_KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT}
+# an exit from a velocity boundary where its control reaches the upper or lower torque limit
+EXIT_HI, EXIT_LO = 'exit onto the upper torque limit', 'exit onto the lower torque limit'
+EXITS = (EXIT, EXIT_HI, EXIT_LO)
+_KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT,
+         EXIT_HI: K.SEG_EXIT, EXIT_LO: K.SEG_EXIT}
 _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
@@ -125,7 +128,7 @@ class _Problem:
     def position(self, i, Z):
         """s of junction i (1..M-1) at Z."""
         s, kind, _ = self.nodes[i - 1]
-        if kind in (ENTRY, EXIT) and i < self.M - 1:
+        if (kind == ENTRY or kind in EXITS) and i < self.M - 1:
             return Z[self.cols[i - 1][0]]
         return s
 
@@ -195,6 +198,9 @@ class _Problem:
         if kind == EXIT:
             return np.array([arr[5] - Z[c + 1],
                              Z[c + 1] - lam2_of_control(self.pd, self.eps2, arr[1], V, dV * V)])
+        if kind in EXITS:       # the boundary's control at the torque limit
+            return np.array([arr[5] - Z[c + 1],
+                             dV * V - torque_bounds(self.pd, arr[1], V)[kind == EXIT_HI]])
         return np.array([arr[5] - Z[c]])
 
     def residual(self, Z, out=None):
@@ -236,7 +242,8 @@ class _Problem:
         i = self.column_junction(c)
         if i in (0, self.M - 1):
             return [i]
-        if self.nodes[i - 1][1] in (ENTRY, EXIT) and c == self.cols[i - 1][0]:
+        kind = self.nodes[i - 1][1]
+        if (kind == ENTRY or kind in EXITS) and c == self.cols[i - 1][0]:
             return [i - 1, i]              # the position is the previous segment's target
         return [i]
 
@@ -293,6 +300,7 @@ class _Problem:
 
 SINGULAR_OFFSET = 1e-4    # pieces end and start this far (of the path's length) from one
 BRIDGE_NODES = 9          # nodes of the motion between them
+GRADE = 4.0               # junctions next to a singular point: this much further each
 # a zero-inertia point counts as one the optimum passes through where the seed's speed there
 # is within this of the singular speed (the seed, a coarse direct solution, is this close)
 SINGULAR_MARGIN = 0.05
@@ -337,27 +345,48 @@ def singular_points(pd, guess):
     return sorted(found)
 
 
+def torque_bounds(pd, s, sd):
+    """(lowest, highest) sdd the torque limits allow at (s, sd)."""
+    m, b, g = pd.evaluate(np.array([float(s)]))
+    lo, hi = pd.u_bounds(m, b, g, np.array([sd * sd]))
+    return float(lo[0]), float(hi[0])
+
+
 def lam2_of_control(pd, eps2, s, sd, u):
     """lam2 whose interior control (the unclipped minimiser of H) at (s, sd) is u."""
     m, b, g = (x[0] for x in pd.evaluate(np.array([float(s)])))
     return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
 
 
-def _place(pd, seed, n_seg, s_a=0.0, s_b=None):
+def _place(pd, seed, n_seg, s_a=0.0, s_b=None, graded=(0.0, 0.0), limit_exits=None):
     """
     Junctions [(s, kind, joint)] at equal fractions of the seed's time between s_a and s_b
     (default: the whole path): an entry and an exit for each velocity arc of the seed,
     boundary junctions inside it, fixed ones elsewhere (none within half a seed interval
     of an arc's ends); the last one fixed (the meeting).
+
+    limit_exits: {(joint, s_last): kind}, the arcs whose exit is onto a torque limit
+    (EXIT_HI, EXIT_LO).
+    graded: (d_a, d_b), the distances of s_a and s_b from singular points (0: none). The
+    costates leave a singular point like |s - s*|^2, so there the junctions are graded,
+    at GRADE^k times that distance from it, until the equal fractions are closer.
     """
     g = seed.guess
     s_b = pd.length if s_b is None else s_b
     t_a, t_b = np.interp([s_a, s_b], g.s, g.t)
     s_q = g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0]
+    step = 0.5 * (s_q[0] - s_a if len(s_q) else s_b - s_a)
+    extra = []
+    for d, end, sign in ((graded[0], s_a, 1.0),):
+        r = d * GRADE
+        while d > 0 and r - d < step:
+            extra.append(end + sign * (r - d))
+            r *= GRADE
+    s_q = np.sort(np.concatenate([s_q, extra]))
     margin = 0.5 * float(np.max(np.diff(g.s)))
     nodes = []
     for a, b, j in seed.arcs:
-        nodes += [(a, ENTRY, j), (b, EXIT, j)]
+        nodes += [(a, ENTRY, j), (b, (limit_exits or {}).get((j, b), EXIT), j)]
     for s in s_q:
         if any(a - margin < s < b + margin for a, b, _ in seed.arcs):
             if any(a + margin < s < b - margin for a, b, _ in seed.arcs):
@@ -416,7 +445,7 @@ def _initial(prob, seed):
         else:
             Z[c], Z[c + 1] = s, lam2
             zscale[c], zscale[c + 1] = pd.length / prob.M, ls
-            rscale[c - 1], rscale[c] = (V, us) if kind == ENTRY else (ls, ls)
+            rscale[c - 1], rscale[c] = {ENTRY: (V, us), EXIT: (ls, ls)}.get(kind, (ls, us))
     s_m = prob.nodes[-1][0]
     rscale[-2], rscale[-1] = seed.sd(s_m), ls
     # lam1 at both ends: each end segment alone brought to the seed's speed at its junction;
@@ -521,7 +550,7 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     h = float(np.max(np.diff(guess.s)))
     # the seed's touches (arcs of one or two nodes) are left out: an arc is added where the
     # motion without them breaks the limit
-    arcs = [(a, b, j) for a, b, j in arcs if b - a > h]
+    arcs = [(a, b, j) for a, b, j in arcs if b > a]
     T = guess.duration
     # the pieces end and start SINGULAR_OFFSET (of the path's length) before and after each
     # singular point, on its singular slope, and a bridge joins them
@@ -584,23 +613,53 @@ def _bridge(pd, eps2, point, d):
 
 
 def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, start, end):
-    """One piece of the path (from start to end, None: rest), its velocity arcs added where
-    its motion breaks a limit: (problem, Z, arrivals, merit, Warm, parts, max |H|)."""
-    tried = []
+    """
+    One piece of the path (from start to end, None: rest): (problem, Z, arrivals, merit,
+    Warm, parts, max |H|). Velocity arcs are added where its motion breaks a limit, and
+    an arc whose control passes a torque limit before it exits gets its exit there.
+    """
+    tried, limit_exits = [], {}
     for _ in range(4):
         prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, _merged(arcs), n_seg,
                                                 n_steps, deadline, tol, max_refine, start,
-                                                end)
-        parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
-        over = velocity_excess(pd, SimpleNamespace(y=np.concatenate([p[1] for p in parts])),
-                               tol)
-        if over is None:
+                                                end, limit_exits)
+        try:
+            parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
+        except _Inadmissible as exc:
+            exits = _limit_exits(prob, Z, exc.segments)
+            if not exits or not exits.keys() - limit_exits.keys():
+                raise
+            limit_exits.update(exits)
+            tried.append(f'{len(exits)} exits onto torque limits')
+            continue
+        over = velocity_excesses(pd, np.concatenate([p[1] for p in parts]), tol)
+        if not over:
             return prob, Z, out, merit, warm, parts, hmax
-        # the optimum rides a limit the seed did not: add that arc and solve again
-        tried.append(f'{over[1]} at s = {over[0]:.4g}')
-        arcs = arcs + [_new_arc(arcs, over[0], over[1], h)]
+        # the optimum rides limits the seed did not: add those arcs and solve again
+        for s, joint in over:
+            tried.append(f'{joint} at s = {s:.4g}')
+            arcs = arcs + [_new_arc(arcs, s, joint, h)]
     raise PmpFailure('its motion still breaks velocity limits after adding arcs for '
                      + ', '.join(tried))
+
+
+def _limit_exits(prob, Z, segments):
+    """
+    {(joint, s_last of its seed arc): EXIT_HI or EXIT_LO} for the segments that ride a
+    velocity boundary into an exit and leave the torque limits on the way: the boundary's
+    control at the converged exit beyond the upper or lower limit.
+    """
+    found = {}
+    for i in segments:
+        if i >= len(prob.nodes) or prob.nodes[i][1] != EXIT:
+            continue
+        s0, _, j = prob.nodes[i]
+        s = prob.position(i + 1, Z)
+        V, dV = K.boundary(prob.pd.s, prob.pd.coef, prob.vst, j, s)
+        lo, hi = torque_bounds(prob.pd, s, V)
+        u = dV * V
+        found[(j, s0)] = EXIT_HI if u - hi > lo - u else EXIT_LO
+    return found
 
 
 def _new_arc(arcs, s, joint, h):
@@ -633,14 +692,16 @@ def _merged(arcs):
 
 
 def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
-                start=None, end=None):
+                start=None, end=None, limit_exits=None):
     """Newton on the junctions of one piece: (problem, Z, arrivals, merit, Warm)."""
     seed = _Seed(guess, arcs)
     rpd = pd.reversed()
     T = guess.duration
     s_a = 0.0 if start is None else start[0]
     s_b = pd.length if end is None else end[0]
-    nodes = _place(pd, seed, n_seg, s_a, s_b)
+    nodes = _place(pd, seed, n_seg, s_a, s_b,
+                   tuple(0.0 if e is None else SINGULAR_OFFSET * pd.length for e in (start, end)),
+                   limit_exits)
     for _ in range(max_refine + 1):
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)
@@ -711,15 +772,24 @@ def _finish(prob, Z, out, merit, warm):
     return sol
 
 
+class _Inadmissible(PmpFailure):
+    """The converged motion leaves the admissible region in the given segments."""
+
+    def __init__(self, segments):
+        super().__init__('the converged motion leaves the admissible region (above the '
+                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
+        self.segments = segments
+
+
 def _strict_parts(prob, Z, out, u_scale):
     """
     The recorded segments of the converged Z, once its shots hold without SOFT mode, their
     multipliers checked: (parts for common.join, max |H|).
     """
     strict = prob.shoot(prob.arrays(Z), soft=False)
-    if not np.all(prob.reached(strict)) or not np.allclose(strict, out, rtol=1e-9, atol=0):
-        raise PmpFailure('the converged motion leaves the admissible region (above the '
-                         'maximum velocity curve, or a velocity arc beyond a torque limit)')
+    bad = ~prob.reached(strict) | ~np.all(np.isclose(strict, out, rtol=1e-9, atol=0), axis=1)
+    if np.any(bad):
+        raise _Inadmissible(np.flatnonzero(bad))
     pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
     parts, hmax = [], 0.0

@@ -17,6 +17,7 @@ from . import multiple, phases, single
 from .common import PmpFailure, free_time_guess, seed_arcs, velocity_excess
 
 SEED_INTERVALS = 150   # intervals of the coarse direct solution that seeds multiple shooting
+FINE_SEED_INTERVALS = 400   # the same for a second attempt, where the first fails
 SEGMENTS = 64          # segments of multiple shooting, at equal fractions of the seed's time
 
 
@@ -45,26 +46,26 @@ class Problem:
     warm: object = None         # a PmpSolution of the same path at a nearby eps, or None
     _seed: dict = field(default_factory=dict)
 
-    def seed(self):
-        """A coarse direct solution (SEED_INTERVALS intervals of pd's grid, any number of
+    def seed(self, intervals=SEED_INTERVALS):
+        """A coarse direct solution (about that many intervals of pd's grid, any number of
         waypoints) and its velocity arcs; computed once."""
-        if not self._seed:
+        if intervals not in self._seed:
             from ..direct import DirectFailure, solve_direct
             start = time.perf_counter()
             try:
                 guess = solve_direct(self.pd, self.eps2 ** 0.5, self.deadline,
-                                     nodes=seed_nodes(self.pd, SEED_INTERVALS))
+                                     nodes=seed_nodes(self.pd, intervals))
             except DirectFailure as exc:
                 raise PmpFailure(f'the seed: {exc}') from None
             finally:
                 self.seed_time += time.perf_counter() - start
-            self.use_seed(guess)
-        return self._seed['guess'], self._seed['arcs']
+            self.use_seed(guess, intervals)
+        return self._seed[intervals]
 
-    def use_seed(self, guess):
-        """Take guess, a direct solution on seed_nodes(pd, SEED_INTERVALS) at this eps, as
-        the seed."""
-        self._seed.update(guess=guess, arcs=seed_arcs(self.pd, guess))
+    def use_seed(self, guess, intervals=SEED_INTERVALS):
+        """Take guess, a direct solution on seed_nodes(pd, intervals) at this eps, as the
+        seed."""
+        self._seed[intervals] = guess, seed_arcs(self.pd, guess)
 
     @property
     def t_guess(self):
@@ -96,20 +97,17 @@ def _multiple(p):
                 return sol
         except PmpFailure:
             pass                    # from the seed, as without a warm start
-    guess, arcs = p.seed()
-    singular = multiple.singular_points(p.pd, guess)
-    if not singular:
-        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
-    # cut at the singular points the seed passes through; without the cuts if that fails
-    try:
-        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline,
-                              p.tol, singular=singular)
-    except PmpFailure as exc:
-        first = f'cut at {len(singular)} singular points: {exc}'
-    try:
-        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol)
-    except PmpFailure as exc:
-        raise PmpFailure(f'{first}; without the cuts: {exc}') from None
+    return _from_seed(p, *p.seed())
+
+
+def _finer(p):
+    return _from_seed(p, *p.seed(FINE_SEED_INTERVALS))
+
+
+def _from_seed(p, guess, arcs):
+    """Multiple shooting from a seed, cut at the singular points it passes through."""
+    return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
+                          singular=multiple.singular_points(p.pd, guess))
 
 
 def _phases(p):
@@ -133,6 +131,7 @@ class Rung:
 RUNGS = (
     Rung('single shooting', _single, lambda p: not p.velocity_limited),
     Rung('multiple shooting', _multiple, lambda p: True),
+    Rung('multiple shooting on a finer seed', _finer, lambda p: True),
     Rung('velocity arcs phase by phase', _phases, lambda p: p.velocity_limited),
     Rung('continuation', _continuation, lambda p: not p.velocity_limited),
 )

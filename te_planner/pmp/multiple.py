@@ -301,9 +301,12 @@ class _Problem:
 SINGULAR_OFFSET = 1e-4    # pieces end and start this far (of the path's length) from one
 BRIDGE_NODES = 9          # nodes of the motion between them
 GRADE = 4.0               # junctions next to a singular point: this much further each
-# a zero-inertia point counts as one the optimum passes through where the seed's speed there
-# is within this of the singular speed (the seed, a coarse direct solution, is this close)
+# a zero-inertia point counts as one the optimum passes through where the seed rides the
+# joint's torque limit at the grid points either side (within RIDE_MARGIN; the seed holds
+# its limits at its grid points) and its speed there is within SINGULAR_MARGIN of the
+# singular speed (between grid points the seed may pass the dip either way)
 SINGULAR_MARGIN = 0.05
+RIDE_MARGIN = 1e-3
 
 
 def singular_points(pd, guess):
@@ -313,14 +316,17 @@ def singular_points(pd, guess):
 
     Where joint j's inertia term m_j(s) crosses zero, its torque b_j x + g_j (x = sd^2)
     does not depend on sdd, so its limit bounds x there: x <= x*. A motion riding joint j's
-    torque limit through that point must pass it at x* exactly, with the singular slope,
-    and no other motion on that limit does: along the limit, x' = 2 (tau_lim - b_j x -
+    torque limit through that point must pass it at x* exactly, with the singular slope
+    u*, and no other motion on that limit does: along the limit, x' = 2 (tau_lim - b_j x -
     g_j) / m_j, whose solutions near the point leave x* like |s - s*|^p with
-    p = 2 b_j / m_j'; for real arms p is about -2 (b = M q'' + C(q') q' and m' = M' q' +
-    M q'' nearly agree), so every other solution runs off. Shooting towards the point is
-    then unstable, and shooting away from it stable, on both sides. Such a point is listed
-    where x* is admissible (the other joints' torques and the velocity limits allow it) and
-    the seed's x there is within SINGULAR_MARGIN of x*.
+    p = -2 b_j / m_j'; for real arms p is about -2 (b = M q'' + C(q') q' and m' = M' q' +
+    M q'' nearly agree), so every other solution runs off towards the point. The costates
+    have the opposite modes (|s - s*|^2), so shooting through the point cannot work, and
+    shooting away from it can. Such a point is listed where x* is admissible (the other
+    joints' torques and the velocity limits allow it), the seed rides joint j's limit on
+    one side of it or both, and its x there is within SINGULAR_MARGIN of x*:
+    [(s*, x*, u*, j, before, after)], before and after: whether it rides the limit there
+    (on the other side the optimum reaches or leaves the point on another arc).
     """
     found = []
     for j in range(pd.n):
@@ -338,11 +344,26 @@ def singular_points(pd, guess):
             m_others[j] = 0.0           # joint j bounds x here, not sdd
             lo, hi = pd.u_bounds(m_others[None], b[None], g[None], np.array([x]))
             x_seed = float(np.interp(s, guess.s, guess.x))
-            if lo[0] <= hi[0] and x_seed >= (1.0 - SINGULAR_MARGIN) * x:
+            sides = _rides_limit(pd, guess, s, j)
+            if lo[0] <= hi[0] and x_seed >= (1.0 - SINGULAR_MARGIN) * x and any(sides):
                 # the singular slope: d/ds (m_j u + b_j x + g_j) = 0 at m_j = 0, x' = 2 u
                 dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
-                found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j))
+                found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j) + sides)
     return sorted(found)
+
+
+def _rides_limit(pd, guess, s, j):
+    """(before, after): whether the grid motion guess has joint j at its torque limit
+    (within RIDE_MARGIN) at the grid point before s, and at the one after (on one side of
+    each)."""
+    k = int(np.clip(np.searchsorted(guess.s, s) - 1, 0, len(guess.a) - 1))
+    m, b, g = (v[:, j] for v in pd.evaluate(guess.s[k:k + 2]))
+    sides = []
+    for node in (0, 1):
+        a = guess.a[max(k + node - 1, 0):k + node + 1]       # the intervals either side
+        tau = m[node] * a + b[node] * guess.x[k + node] + g[node]
+        sides.append(bool(np.max(np.abs(tau)) >= (1.0 - RIDE_MARGIN) * pd.tau_hi[j]))
+    return tuple(sides)
 
 
 def torque_bounds(pd, s, sd):
@@ -358,7 +379,7 @@ def lam2_of_control(pd, eps2, s, sd, u):
     return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
 
 
-def _place(pd, seed, n_seg, s_a=0.0, s_b=None, graded=(0.0, 0.0), limit_exits=None):
+def _place(pd, seed, n_seg, s_a=0.0, s_b=None, graded=0.0, limit_exits=None):
     """
     Junctions [(s, kind, joint)] at equal fractions of the seed's time between s_a and s_b
     (default: the whole path): an entry and an exit for each velocity arc of the seed,
@@ -367,21 +388,19 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, graded=(0.0, 0.0), limit_exits=No
 
     limit_exits: {(joint, s_last): kind}, the arcs whose exit is onto a torque limit
     (EXIT_HI, EXIT_LO).
-    graded: (d_a, d_b), the distances of s_a and s_b from singular points (0: none). The
-    costates leave a singular point like |s - s*|^2, so there the junctions are graded,
-    at GRADE^k times that distance from it, until the equal fractions are closer.
+    graded: where s_a is at a singular point, a distance d (else 0): the costates leave it
+    like |s - s*|^2, so the junctions after it are graded, at GRADE^k d from s_a, until the
+    equal fractions are closer.
     """
     g = seed.guess
     s_b = pd.length if s_b is None else s_b
     t_a, t_b = np.interp([s_a, s_b], g.s, g.t)
     s_q = g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0]
     step = 0.5 * (s_q[0] - s_a if len(s_q) else s_b - s_a)
-    extra = []
-    for d, end, sign in ((graded[0], s_a, 1.0),):
-        r = d * GRADE
-        while d > 0 and r - d < step:
-            extra.append(end + sign * (r - d))
-            r *= GRADE
+    extra, r = [], GRADE * graded
+    while graded > 0 and r < step:
+        extra.append(s_a + r)
+        r *= GRADE
     s_q = np.sort(np.concatenate([s_q, extra]))
     margin = 0.5 * float(np.max(np.diff(g.s)))
     nodes = []
@@ -544,19 +563,40 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     quarter of the steps, then on all (step T / n_steps, T the seed's duration; shorter
     where the kernel's error control asks). Returns a PmpSolution; raises PmpFailure.
 
-    singular: [(s, sd)], singular points the optimum passes through (singular_points):
-    the path is cut there into pieces solved one by one, each from and to its ends' states.
+    singular: singular points the optimum may pass through (singular_points): the path is
+    cut there into pieces solved one by one, each from and to its ends' states. Where the
+    pieces show that the optimum passes below a point, it is solved again without that cut.
     """
-    h = float(np.max(np.diff(guess.s)))
-    # the seed's touches (arcs of one or two nodes) are left out: an arc is added where the
-    # motion without them breaks the limit
+    # the seed's touches (arcs of one node) are left out: an arc is added where the motion
+    # without them breaks the limit
     arcs = [(a, b, j) for a, b, j in arcs if b > a]
+    singular = list(singular)
+    while True:
+        try:
+            return _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
+                              singular)
+        except _NotThrough as exc:
+            del singular[exc.index]
+
+
+class _NotThrough(PmpFailure):
+    """The optimum passes below singular point index (the cost falls with a lower speed
+    there)."""
+
+    def __init__(self, index):
+        super().__init__(f'the optimum does not pass through singular point {index}')
+        self.index = index
+
+
+def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine, singular):
+    """solve, cut at every point of singular."""
+    h = float(np.max(np.diff(guess.s)))
     T = guess.duration
     # the pieces end and start SINGULAR_OFFSET (of the path's length) before and after each
     # singular point, on its singular slope, and a bridge joins them
     d = SINGULAR_OFFSET * pd.length
-    sides = [_singular_state(pd, p, -d) for p in singular]
-    ends = [None] + [_singular_state(pd, p, d) for p in singular]
+    sides = [_singular_state(p, -d if p[4] else 0.0) for p in singular]
+    ends = [None] + [_singular_state(p, d if p[5] else 0.0) for p in singular]
     sides.append(None)
     parts, hmax, merit, shots, M, n_arcs = [], 0.0, 0.0, 0, 0, 0
     for k, (start, end) in enumerate(zip(ends, sides)):
@@ -568,7 +608,14 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
         prob, Z, out, pmerit, warm, pparts, phmax = _piece(
             pd, eps2, guess, piece, h, n_piece, n_steps, deadline, tol, max_refine, start, end)
         if k:
-            parts.append(_bridge(pd, eps2, singular[k - 1], d))
+            # the costate jump through the point, lam2 before - lam2 after, is >= 0 where the
+            # optimum is as fast as it can be there (a higher speed would lower the cost), as
+            # at the entry of a velocity boundary
+            if left - Z[0] < -1e-9 * (abs(left) + abs(Z[0])):
+                raise _NotThrough(k - 1)
+            if start[0] > sides[k - 1][0]:
+                parts.append(_bridge(pd, eps2, singular[k - 1], sides[k - 1][0], start[0]))
+        left = Z[-1]
         parts += pparts
         hmax, merit = max(hmax, phmax), max(merit, pmerit)
         shots, M = shots + prob.shots, M + prob.M
@@ -584,20 +631,20 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     return sol
 
 
-def _singular_state(pd, point, ds):
-    """(s, sd) ds from the singular point (s*, x*, u*, joint), on its singular slope."""
-    s, x, u, _ = point
+def _singular_state(point, ds):
+    """(s, sd) ds from the singular point (s*, x*, u*, ...), on its singular slope."""
+    s, x, u = point[:3]
     return s + ds, float(np.sqrt(x + 2.0 * u * ds))
 
 
-def _bridge(pd, eps2, point, d):
+def _bridge(pd, eps2, point, s_a, s_b):
     """
-    The motion from d before the singular point to d after it, as a recorded piece for
+    The motion from s_a to s_b around the singular point, as a recorded piece for
     common.join: on the singular slope (x = x* + 2 u* (s - s*), sdd = u*), at BRIDGE_NODES
     nodes, each with the costates whose interior control is u* (H = 0).
     """
-    s_star, x_star, u_star, _ = point
-    s = s_star + np.linspace(-d, d, BRIDGE_NODES)
+    s_star, x_star, u_star = point[:3]
+    s = np.linspace(s_a, s_b, BRIDGE_NODES)
     sd = np.sqrt(x_star + 2.0 * u_star * (s - s_star))
     t = np.concatenate([[0.0], np.cumsum(2.0 * np.diff(s) / (sd[:-1] + sd[1:]))])
     m, b, g = pd.evaluate(s)
@@ -700,8 +747,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     s_a = 0.0 if start is None else start[0]
     s_b = pd.length if end is None else end[0]
     nodes = _place(pd, seed, n_seg, s_a, s_b,
-                   tuple(0.0 if e is None else SINGULAR_OFFSET * pd.length for e in (start, end)),
-                   limit_exits)
+                   0.0 if start is None else SINGULAR_OFFSET * pd.length, limit_exits)
     for _ in range(max_refine + 1):
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)

@@ -11,7 +11,10 @@ from te_planner.model import ModelError, RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner
+from te_planner.direct import solve_direct
 from te_planner.pmp import kernel as pmp_kernel, multiple, phases
+from te_planner.pmp.common import seed_arcs
+from te_planner.pmp.ladder import SEED_INTERVALS, seed_nodes
 
 from conftest import ARM_PATHS, direct_converged
 
@@ -112,6 +115,86 @@ def test_zero_inertia_point_against_direct(arm):
         costs, limit, _ = direct_converged(arm, path.waypoints, eps2, (800, 1600, 3200))
         assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
         assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + 1e-6
+
+
+# near the time optimum the direct costs converge at first order: these grids extrapolate
+# to within 1e-6 (measured against 16000 intervals on the UR5's walk)
+FINE_GRIDS = (1500, 3000, 6000)
+
+
+@pytest.mark.parametrize('robot, eps2', [('ur5', 1e-4), ('ur5', 1e-5), ('panda', 1e-5)])
+def test_singular_point_on_a_real_arm(request, robot, eps2):
+    """
+    The 5-waypoint walks of the real-arm set ride a joint's torque limit (the UR5's
+    shoulder lift, the Panda's first joint) through a zero of its inertia term: pmp cuts
+    the path at that singular point and is the converged direct optimum within 2e-5; the
+    motion passes the point at the singular speed, within the limits.
+    """
+    model = request.getfixturevalue(robot)
+    names = model.joint_names[:7] if robot == 'panda' else model.joint_names
+    w = random_walk_waypoints(model, names, 5, seed=5)
+    r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    assert '1 singular points' in r.diagnostics['shooting'], r.message
+    pd = r.path_dynamics
+    (s, x, _, j, _, _), = multiple.singular_points(pd, _seed(pd, r, eps2))
+    assert abs(pd.evaluate(np.array([s]))[0][0, j]) < 1e-9          # m_j(s) = 0 there
+    sd = np.interp(s, r.motion.y[:, 0], r.motion.y[:, 1])
+    assert abs(sd / np.sqrt(x) - 1) < 1e-3
+    sub = model.subset(names)
+    costs, limit, _ = direct_converged(sub, w, eps2, FINE_GRIDS)
+    assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
+    tr = r.trajectory
+    assert np.max(np.abs(tr.tau) / sub.torque_limits) <= 1 + 1e-6
+    assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-6
+
+
+def _seed(pd, r, eps2):
+    return solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))
+
+
+def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
+    """
+    At eps^2 = 1e-4 the Panda's 5-waypoint walk passes 2.8 % below the singular point of
+    its first joint. Forced to cut there, multiple shooting finds a negative costate jump
+    across it (a lower speed there would cost less), drops the cut and reaches the same
+    optimum as without it, the converged direct one.
+    """
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 5, seed=5)
+    eps2 = 1e-4
+    sub = panda.subset(names)
+    path = JointPath(w)
+    pd = compute_path_dynamics(sub, path, path.grid(1000))
+    guess = solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))
+    arcs = seed_arcs(pd, guess)
+    assert multiple.singular_points(pd, guess) == []        # the seed does not ride it
+    zeros = [(s, j) for j in range(pd.n) for s in _zeros(pd, j)]
+    points = []
+    for s, j in zeros:
+        m, b, g = (v[0] for v in pd.evaluate(np.array([s])))
+        x = ((pd.tau_hi[j] if b[j] > 0 else pd.tau_lo[j]) - g[j]) / b[j]
+        if 0 < x and np.interp(s, guess.s, guess.x) > 0.95 * x:
+            dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
+            points.append((s, x, -(db * x + dg) / (dm + 2 * b[j]), j, True, True))
+    assert len(points) == 1
+    kept = [a for a in arcs if a[1] > a[0]]
+    uncut = multiple._solve_cut(pd, eps2, guess, kept, 64, 2000, None, 1e-6, 6, [])
+    with pytest.raises(multiple._NotThrough):
+        multiple._solve_cut(pd, eps2, guess, kept, 64, 2000, None, 1e-6, 6, points)
+    sol = multiple.solve(pd, eps2, guess, arcs, singular=points)
+    assert 'singular' not in sol.method
+    J = sol.duration + eps2 * sol.energy
+    assert J == pytest.approx(uncut.duration + eps2 * uncut.energy, rel=1e-12)
+    costs, limit, _ = direct_converged(sub, w, eps2, (1000, 2000, 4000))
+    assert abs(J / limit - 1) < 2e-6, (J, costs, limit)
+
+
+def _zeros(pd, j):
+    from scipy.optimize import brentq
+    mj = pd.m[:, j]
+    return [brentq(lambda x: pd.evaluate(np.array([x]))[0][0, j], pd.s[k], pd.s[k + 1])
+            for k in np.flatnonzero(mj[:-1] * mj[1:] < 0)]
 
 
 @pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),

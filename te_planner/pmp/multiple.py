@@ -300,7 +300,6 @@ class _Problem:
 
 SINGULAR_OFFSET = 1e-4    # pieces end and start this far (of the path's length) from one
 BRIDGE_NODES = 9          # nodes of the motion between them
-GRADE = 4.0               # junctions next to a singular point: this much further each
 # a zero-inertia point counts as one the optimum passes through where the seed rides the
 # joint's torque limit at the grid points either side (within RIDE_MARGIN; the seed holds
 # its limits at its grid points) and its speed there is within SINGULAR_MARGIN of the
@@ -379,7 +378,7 @@ def lam2_of_control(pd, eps2, s, sd, u):
     return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
 
 
-def _place(pd, seed, n_seg, s_a=0.0, s_b=None, graded=0.0, limit_exits=None):
+def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None):
     """
     Junctions [(s, kind, joint)] at equal fractions of the seed's time between s_a and s_b
     (default: the whole path): an entry and an exit for each velocity arc of the seed,
@@ -388,20 +387,11 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, graded=0.0, limit_exits=None):
 
     limit_exits: {(joint, s_last): kind}, the arcs whose exit is onto a torque limit
     (EXIT_HI, EXIT_LO).
-    graded: where s_a is at a singular point, a distance d (else 0): the costates leave it
-    like |s - s*|^2, so the junctions after it are graded, at GRADE^k d from s_a, until the
-    equal fractions are closer.
     """
     g = seed.guess
     s_b = pd.length if s_b is None else s_b
     t_a, t_b = np.interp([s_a, s_b], g.s, g.t)
     s_q = g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0]
-    step = 0.5 * (s_q[0] - s_a if len(s_q) else s_b - s_a)
-    extra, r = [], GRADE * graded
-    while graded > 0 and r < step:
-        extra.append(s_a + r)
-        r *= GRADE
-    s_q = np.sort(np.concatenate([s_q, extra]))
     margin = 0.5 * float(np.max(np.diff(g.s)))
     nodes = []
     for a, b, j in seed.arcs:
@@ -746,8 +736,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     T = guess.duration
     s_a = 0.0 if start is None else start[0]
     s_b = pd.length if end is None else end[0]
-    nodes = _place(pd, seed, n_seg, s_a, s_b,
-                   0.0 if start is None else SINGULAR_OFFSET * pd.length, limit_exits)
+    nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits)
     for _ in range(max_refine + 1):
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)

@@ -800,9 +800,18 @@ class Planner:
             raise PlanningError(_out_of_time(deadline, settings, 'before the PMP shooting '
                                              'converged')) from None
         except pmp.PmpFailure as exc:
-            notes.append(f'pmp failed ({exc}); answered by direct')
             diag['seed_time'] = problem.seed_time
-            return self._direct(pd, eps, diag, deadline, settings), 'direct'
+            motion = self._direct(pd, eps, diag, deadline, settings)
+            # the direct answer is the finest seed there is: one more multiple shooting from it
+            try:
+                sol = pmp.ladder.from_direct(problem, motion)
+            except (pmp.PmpFailure, pmp.PlanningTimeout) as last:
+                notes.append(f'pmp failed ({exc}; from the direct answer: {last}); answered '
+                             'by direct')
+                return motion, 'direct'
+            sol.failed = [str(exc)]
+            for key in ('direct_solver_status', 'direct_check_rounds', 'direct_limit_excess'):
+                diag.pop(key, None)
         if sol.failed:
             notes.append('before it: ' + '; '.join(sol.failed))
         diag['seed_time'] = problem.seed_time

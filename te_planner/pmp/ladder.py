@@ -48,7 +48,7 @@ class Problem:
 
     def seed(self, intervals=SEED_INTERVALS):
         """A coarse direct solution (about that many intervals of pd's grid, any number of
-        waypoints) and its velocity arcs; computed once."""
+        waypoints) and its velocity arcs; computed once (or given by use_seed)."""
         if intervals not in self._seed:
             from ..direct import DirectFailure, solve_direct
             start = time.perf_counter()
@@ -63,8 +63,8 @@ class Problem:
         return self._seed[intervals]
 
     def use_seed(self, guess, intervals=SEED_INTERVALS):
-        """Take guess, a direct solution on seed_nodes(pd, intervals) at this eps, as the
-        seed."""
+        """Take guess, a direct solution at this eps on seed_nodes(pd, intervals) (or any
+        grid of pd's, under another key), as that seed."""
         self._seed[intervals] = guess, seed_arcs(self.pd, guess)
 
     @property
@@ -102,6 +102,18 @@ def _multiple(p):
 
 def _finer(p):
     return _from_seed(p, *p.seed(FINE_SEED_INTERVALS))
+
+
+def from_direct(problem, motion):
+    """
+    Multiple shooting from ``motion``, a direct solution on the whole grid of problem.pd
+    (the direct answer, where every rung failed), with the shared check; PmpFailure if it
+    fails too.
+    """
+    problem.use_seed(motion, 'direct')
+    return solve(problem, (Rung('multiple shooting from the direct answer',
+                                lambda p: _from_seed(p, *p.seed('direct')),
+                                lambda p: True),))
 
 
 def _from_seed(p, guess, arcs):

@@ -88,10 +88,10 @@ class _Problem:
     def __init__(self, pd, rpd, eps2, nodes, dt, max_steps, deadline, start=None, end=None):
         """
         nodes: [(s, kind, joint)] sorted by s; the last one (fixed) is the meeting. start,
-        end: None (the motion starts, ends at rest at s = 0, the path's end), or (s, sd), a
-        singular point the piece starts or ends at (singular_points): segment 0 then
-        starts there with the unknown lam2 (lam1 from H = 0), the last one is shot
-        backwards from there.
+        end: None (the motion starts, ends at rest at s = 0, the path's end), or (s, sd), the
+        state at or next to a singular point where a piece of the path starts or ends
+        (singular_points): segment 0 then starts there with the unknown lam2 (lam1 from
+        H = 0), the last one is shot backwards from there.
         """
         self.pd, self.rpd, self.eps2 = pd, rpd, eps2
         self.start, self.end = start, end
@@ -310,8 +310,8 @@ RIDE_MARGIN = 1e-3
 
 def singular_points(pd, guess):
     """
-    The singular points of pd that the grid motion ``guess`` (the seed) passes through:
-    [(s, sd)], increasing in s.
+    The singular points of pd that the grid motion ``guess`` (the seed) passes through,
+    increasing in s.
 
     Where joint j's inertia term m_j(s) crosses zero, its torque b_j x + g_j (x = sd^2)
     does not depend on sdd, so its limit bounds x there: x <= x*. A motion riding joint j's
@@ -609,14 +609,12 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
         parts += pparts
         hmax, merit = max(hmax, phmax), max(merit, pmerit)
         shots, M = shots + prob.shots, M + prob.M
-        n_arcs += sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
+        n_arcs += _entries(prob)
         if k == 0:
             lam1 = float(Z[0])
-    motion = shot_motion(pd, eps2, *join(parts))
-    method = (f'multiple shooting ({M} segments' + (f', {n_arcs} velocity arcs' if n_arcs else '')
-              + (f', {len(singular)} singular points' if singular else '') + ')')
-    sol = PmpSolution(motion=motion, lam1=lam1, lam2=prob.lam2_0, residual=merit,
-                      max_abs_H=hmax, shots=shots, method=method)
+    sol = PmpSolution(motion=shot_motion(pd, eps2, *join(parts)), lam1=lam1,
+                      lam2=prob.lam2_0, residual=merit, max_abs_H=hmax, shots=shots,
+                      method=_method(M, n_arcs, len(singular)))
     sol.restart = None if singular else warm
     return sol
 
@@ -798,13 +796,21 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
 def _finish(prob, Z, out, merit, warm):
     """The solution of a whole path (rest to rest) at the converged Z."""
     parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
-    n_arcs = sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
     sol = PmpSolution(motion=shot_motion(prob.pd, prob.eps2, *join(parts)), lam1=float(Z[0]),
                       lam2=prob.lam2_0, residual=merit, max_abs_H=hmax, shots=prob.shots,
-                      method=f'multiple shooting ({prob.M} segments'
-                             + (f', {n_arcs} velocity arcs)' if n_arcs else ')'))
+                      method=_method(prob.M, _entries(prob)))
     sol.restart = warm
     return sol
+
+
+def _entries(prob):
+    """How many velocity arcs prob enters."""
+    return sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
+
+
+def _method(segments, arcs, singular=0):
+    return (f'multiple shooting ({segments} segments' + (f', {arcs} velocity arcs' if arcs else '')
+            + (f', {singular} singular points' if singular else '') + ')')
 
 
 class _Inadmissible(PmpFailure):

@@ -149,6 +149,21 @@ def test_singular_point_on_a_real_arm(request, robot, eps2):
     assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-6
 
 
+def test_a_singular_newton_system_is_no_step(ur5):
+    """
+    On this UR5 walk at eps^2 = 1e-5 one rung's Newton system is structurally singular, and
+    SuperLU raises RuntimeError('failed to factorize matrix ...') instead of warning: that
+    is no step (the rung fails with its reason), not an internal error. A later rung
+    answers, the converged direct optimum within 2e-5.
+    """
+    names = ur5.joint_names
+    w = random_walk_waypoints(ur5, names, 6, seed=31)
+    r = Planner(ur5).plan(names, w, 1e-5 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    costs, limit, _ = direct_converged(ur5, w, 1e-5, FINE_GRIDS)
+    assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
+
+
 def _seed(pd, r, eps2):
     return solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))
 

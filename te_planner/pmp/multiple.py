@@ -529,7 +529,7 @@ def _descent(prob, Z, R, J, rscale):
         warnings.simplefilter('error', MatrixRankWarning)
         try:
             step = spsolve(J, -R)
-        except MatrixRankWarning:
+        except (MatrixRankWarning, RuntimeError):    # singular (SuperLU: "failed to factorize")
             return None
     if not np.all(np.isfinite(step)):
         return None

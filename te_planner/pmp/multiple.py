@@ -323,7 +323,8 @@ def singular_points(pd, guess):
     have the opposite modes (|s - s*|^2), so shooting through the point cannot work, and
     shooting away from it can. Such a point is listed where x* is admissible (the other
     joints' torques and the velocity limits allow it), the seed rides joint j's limit on
-    one side of it or both, and its x there is within SINGULAR_MARGIN of x*:
+    one side of it or both, and its x there is within SINGULAR_MARGIN of x*, and it is
+    more than a seed interval from another listed point and from the ends of the path:
     [(s*, x*, u*, j, before, after)], before and after: whether it rides the limit there
     (on the other side the optimum reaches or leaves the point on another arc).
     """
@@ -348,7 +349,12 @@ def singular_points(pd, guess):
                 # the singular slope: d/ds (m_j u + b_j x + g_j) = 0 at m_j = 0, x' = 2 u
                 dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
                 found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j) + sides)
-    return sorted(found)
+    # points closer than a seed interval to another or to an end of the path: the first
+    kept, h = [], float(np.max(np.diff(guess.s)))
+    for point in sorted(found):
+        if h < point[0] < pd.length - h and (not kept or point[0] - kept[-1][0] > h):
+            kept.append(point)
+    return kept
 
 
 def _rides_limit(pd, guess, s, j):

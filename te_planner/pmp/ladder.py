@@ -138,8 +138,10 @@ class Rung:
 
 
 # the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
-# shooting from a coarse direct seed, with the seed's velocity arcs; velocity arcs phase
-# by phase; the paper's continuation in eps
+# shooting from a coarse direct seed, with the seed's velocity arcs and cut at the singular
+# points it passes; the same from a finer seed; velocity arcs phase by phase; the paper's
+# continuation in eps. (Where all fail, the planner shoots once more from its direct answer:
+# from_direct.)
 RUNGS = (
     Rung('single shooting', _single, lambda p: not p.velocity_limited),
     Rung('multiple shooting', _multiple, lambda p: True),

@@ -358,6 +358,9 @@ class TePlannerNode(Node):
         return super().destroy_node()
 
 
+SIGNAL_POLL = 0.2   # [s] the longest the main thread waits in rclpy without looking at signals
+
+
 def main(args=None):
     # SIGTERM (what a process manager sends) must stop the node as surely as SIGINT (issue
     # #13). rclpy's signal thread wakes the executor (its signal guard condition) before it
@@ -365,14 +368,25 @@ def main(args=None):
     # again, with nothing left to wake it. rclpy chains its handler to the one installed
     # before rclpy.init, so with Python's SIGINT handler on SIGTERM too, the woken main
     # thread raises KeyboardInterrupt, whatever the context's state: the path of SIGINT.
+    #
+    # That handler runs only when the main thread is back in Python, and what brings it back
+    # from its wait is rclpy's signal thread (the guard condition). A full test run showed
+    # nodes still waiting 5 s after SIGINT, idle after large plans, with that thread at idle
+    # priority on the main thread's CPU (test_signals does that to show the race), in 2 of 4
+    # runs; alone the test passed. So the main thread waits at most SIGNAL_POLL at a time:
+    # a signal then stops the node within that, whether or not the signal thread runs.
+    # SIGINT gets the handler explicitly too: a process started with SIGINT ignored (a
+    # background job of a script) has none.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init(args=args)
     node = None
     try:
         node = TePlannerNode()
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SIGNAL_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ModelError, rclpy.exceptions.ParameterException) as exc:

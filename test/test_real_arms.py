@@ -117,8 +117,9 @@ def test_zero_inertia_point_against_direct(arm):
         assert np.max(np.abs(r.trajectory.tau) / arm.torque_limits) <= 1 + 1e-6
 
 
-# near the time optimum the direct costs converge at first order: these grids extrapolate
-# to within 1e-6 (measured against 16000 intervals on the UR5's walk)
+# near the time optimum the direct costs converge at first order, unevenly on coarse grids:
+# on the UR5's 5-waypoint walk at 1e-5 these extrapolate to within 3e-7 of pmp, where
+# 1000/2000/4000 intervals were 1e-5 off
 FINE_GRIDS = (1500, 3000, 6000)
 
 
@@ -137,7 +138,7 @@ def test_singular_point_on_a_real_arm(request, robot, eps2):
     assert r.success and r.method == 'pmp', r.message
     assert '1 singular points' in r.diagnostics['shooting'], r.message
     pd = r.path_dynamics
-    (s, x, _, j, _, _), = multiple.singular_points(pd, _seed(pd, r, eps2))
+    (s, x, _, j, _, _), = multiple.singular_points(pd, _seed(pd, eps2))
     assert abs(pd.evaluate(np.array([s]))[0][0, j]) < 1e-9          # m_j(s) = 0 there
     sd = np.interp(s, r.motion.y[:, 0], r.motion.y[:, 1])
     assert abs(sd / np.sqrt(x) - 1) < 1e-3
@@ -164,7 +165,8 @@ def test_a_singular_newton_system_is_no_step(ur5):
     assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
 
 
-def _seed(pd, r, eps2):
+def _seed(pd, eps2):
+    """The seed of multiple shooting at eps2 on pd's grid."""
     return solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))
 
 
@@ -181,7 +183,7 @@ def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     sub = panda.subset(names)
     path = JointPath(w)
     pd = compute_path_dynamics(sub, path, path.grid(1000))
-    guess = solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))
+    guess = _seed(pd, eps2)
     arcs = seed_arcs(pd, guess)
     assert multiple.singular_points(pd, guess) == []        # the seed does not ride it
     zeros = [(s, j) for j in range(pd.n) for s in _zeros(pd, j)]

@@ -372,7 +372,7 @@ def main(args=None):
     # That handler runs only when the main thread is back in Python, and what brings it back
     # from its wait is rclpy's signal thread (the guard condition). A full test run showed
     # nodes still waiting 5 s after SIGINT, idle after large plans, with that thread at idle
-    # priority on the main thread's CPU (test_signals does that to show the race), in 2 of 4
+    # priority on the main thread's CPU (test_signals does that to show the race), in 2 of 5
     # runs; alone the test passed. So the main thread waits at most SIGNAL_POLL at a time:
     # a signal then stops the node within that, whether or not the signal thread runs.
     # SIGINT gets the handler explicitly too: a process started with SIGINT ignored (a

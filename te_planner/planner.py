@@ -159,6 +159,13 @@ class Deadline:
         return self._value() - now
 
 
+def _direct_diagnostics(diag, motion):
+    """What a direct answer reports: its solver status and how it kept its limits."""
+    diag.update(direct_solver_status=motion.solver_status,
+                direct_check_rounds=motion.check_rounds,
+                direct_limit_excess=motion.limit_excess)
+
+
 def _out_of_time(deadline, settings, what):
     """The message of a plan stopped by its deadline (or by its cancellation)."""
     if isinstance(deadline, Deadline) and deadline.cancelled:
@@ -704,7 +711,9 @@ class Planner:
         if method == 'pmp':
             motion, used = self._pmp(base, e, settings, deadline, d, n, warm)
             return motion, used, d, n
-        return self._direct(base.pd_e, e, d, deadline, settings), 'direct', d, n
+        motion = self._direct(base.pd_e, e, deadline, settings)
+        _direct_diagnostics(d, motion)
+        return motion, 'direct', d, n
 
     # ----------------------------------------------------------- time factor
     @staticmethod
@@ -781,10 +790,9 @@ class Planner:
         coarse direct seed with its velocity arcs and singular points, the same from a finer
         seed, velocity arcs phase by phase, continuation). When every rung fails, multiple
         shooting from the direct answer, and the direct answer if that fails too. warm: a
-        dict whose 'state' is the
-        last pmp solution on this path (kept there for the next call, to start from) and
-        whose 'seed' (eps, direct solution on the seed grid) seeds multiple shooting at
-        that eps.
+        dict whose 'state' is the last pmp solution on this path (kept there for the next
+        call, to start from) and whose 'seed' (eps, direct solution on the seed grid) seeds
+        multiple shooting at that eps.
 
         Where the TOPP-RA motion reaches no velocity limit (_Base.velocity_limited), the
         rungs that cannot ride one are tried first.
@@ -803,17 +811,16 @@ class Planner:
                                              'converged')) from None
         except pmp.PmpFailure as exc:
             diag['seed_time'] = problem.seed_time
-            motion = self._direct(pd, eps, diag, deadline, settings)
+            motion = self._direct(pd, eps, deadline, settings)
             # the direct answer is the finest seed there is: one more multiple shooting from it
             try:
                 sol = pmp.ladder.from_direct(problem, motion)
             except (pmp.PmpFailure, pmp.PlanningTimeout) as last:
                 notes.append(f'pmp failed ({exc}; from the direct answer: {last}); answered '
                              'by direct')
+                _direct_diagnostics(diag, motion)
                 return motion, 'direct'
             sol.failed = [str(exc)]
-            for key in ('direct_solver_status', 'direct_check_rounds', 'direct_limit_excess'):
-                diag.pop(key, None)
         if sol.failed:
             notes.append('before it: ' + '; '.join(sol.failed))
         diag['seed_time'] = problem.seed_time
@@ -824,7 +831,8 @@ class Planner:
         return sol.motion, 'pmp'
 
     @staticmethod
-    def _direct(pd, eps, diag, deadline, settings):
+    def _direct(pd, eps, deadline, settings):
+        """The direct answer (limits kept between the grid points)."""
         try:
             motion = solve_direct(pd, eps, deadline, exact_limits=True)
         except DirectFailure as exc:
@@ -832,9 +840,6 @@ class Planner:
                 raise PlanningError(_out_of_time(deadline, settings,
                                                  f'in the direct method: {exc}')) from None
             raise PlanningError(f'direct method: {exc}') from None
-        diag.update(direct_solver_status=motion.solver_status,
-                    direct_check_rounds=motion.check_rounds,
-                    direct_limit_excess=motion.limit_excess)
         return motion
 
     # ------------------------------------------------------------ feasibility

@@ -186,14 +186,9 @@ def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     guess = _seed(pd, eps2)
     arcs = seed_arcs(pd, guess)
     assert multiple.singular_points(pd, guess) == []        # the seed does not ride it
-    zeros = [(s, j) for j in range(pd.n) for s in _zeros(pd, j)]
-    points = []
-    for s, j in zeros:
-        m, b, g = (v[0] for v in pd.evaluate(np.array([s])))
-        x = ((pd.tau_hi[j] if b[j] > 0 else pd.tau_lo[j]) - g[j]) / b[j]
-        if 0 < x and np.interp(s, guess.s, guess.x) > 0.95 * x:
-            dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
-            points.append((s, x, -(db * x + dg) / (dm + 2 * b[j]), j, True, True))
+    # the zero-inertia point the seed's speed comes within 5 % of, forced as a cut
+    points = [(s, x, u, j, True, True) for s, x, u, j in multiple.zero_inertia_points(pd)
+              if np.interp(s, guess.s, guess.x) > 0.95 * x]
     assert len(points) == 1
     kept = [a for a in arcs if a[1] > a[0]]
     uncut = multiple._solve_cut(pd, eps2, guess, kept, 64, 2000, None, 1e-6, 6, [])
@@ -205,13 +200,6 @@ def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     assert J == pytest.approx(uncut.duration + eps2 * uncut.energy, rel=1e-12)
     costs, limit, _ = direct_converged(sub, w, eps2, (1000, 2000, 4000))
     assert abs(J / limit - 1) < 2e-6, (J, costs, limit)
-
-
-def _zeros(pd, j):
-    from scipy.optimize import brentq
-    mj = pd.m[:, j]
-    return [brentq(lambda x: pd.evaluate(np.array([x]))[0][0, j], pd.s[k], pd.s[k + 1])
-            for k in np.flatnonzero(mj[:-1] * mj[1:] < 0)]
 
 
 @pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),

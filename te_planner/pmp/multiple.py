@@ -95,8 +95,6 @@ class _Problem:
         """
         self.pd, self.rpd, self.eps2 = pd, rpd, eps2
         self.start, self.end = start, end
-        self.s_a = 0.0 if start is None else start[0]
-        self.s_b = pd.length if end is None else end[0]
         self.nodes = list(nodes)
         self.M = len(nodes) + 1                    # segments
         self.dt, self.max_steps, self.deadline = dt, int(max_steps), deadline
@@ -329,6 +327,25 @@ def singular_points(pd, guess):
     (on the other side the optimum reaches or leaves the point on another arc).
     """
     found = []
+    for s, x, u, j in zero_inertia_points(pd):
+        sides = _rides_limit(pd, guess, s, j)
+        if float(np.interp(s, guess.s, guess.x)) >= (1.0 - SINGULAR_MARGIN) * x and any(sides):
+            found.append((s, x, u, j) + sides)
+    # points closer than a seed interval to another or to an end of the path: the first
+    kept, h = [], float(np.max(np.diff(guess.s)))
+    for point in found:
+        if h < point[0] < pd.length - h and (not kept or point[0] - kept[-1][0] > h):
+            kept.append(point)
+    return kept
+
+
+def zero_inertia_points(pd):
+    """
+    [(s*, x*, u*, j)], increasing in s*: the zeros s* of each joint's inertia term m_j(s)
+    where its torque limit bounds the speed at an admissible x* > 0 (the velocity limits
+    and the other joints' torque limits allow it), with the singular slope u* there.
+    """
+    found = []
     for j in range(pd.n):
         mj = pd.m[:, j]
         for k in np.flatnonzero(mj[:-1] * mj[1:] < 0):
@@ -343,18 +360,11 @@ def singular_points(pd, guess):
             m_others = m.copy()
             m_others[j] = 0.0           # joint j bounds x here, not sdd
             lo, hi = pd.u_bounds(m_others[None], b[None], g[None], np.array([x]))
-            x_seed = float(np.interp(s, guess.s, guess.x))
-            sides = _rides_limit(pd, guess, s, j)
-            if lo[0] <= hi[0] and x_seed >= (1.0 - SINGULAR_MARGIN) * x and any(sides):
+            if lo[0] <= hi[0]:
                 # the singular slope: d/ds (m_j u + b_j x + g_j) = 0 at m_j = 0, x' = 2 u
                 dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
-                found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j) + sides)
-    # points closer than a seed interval to another or to an end of the path: the first
-    kept, h = [], float(np.max(np.diff(guess.s)))
-    for point in sorted(found):
-        if h < point[0] < pd.length - h and (not kept or point[0] - kept[-1][0] > h):
-            kept.append(point)
-    return kept
+                found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j))
+    return sorted(found)
 
 
 def _rides_limit(pd, guess, s, j):
@@ -596,8 +606,7 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
     sides.append(None)
     parts, hmax, merit, shots, M, n_arcs = [], 0.0, 0.0, 0, 0, 0
     for k, (start, end) in enumerate(zip(ends, sides)):
-        s_a = 0.0 if start is None else start[0]
-        s_b = pd.length if end is None else end[0]
+        s_a, s_b = _span(pd, start, end)
         n_piece = n_seg if not singular else max(8, int(round(n_seg * np.ptp(
             np.interp([s_a, s_b], guess.s, guess.t)) / T)))
         piece = [(max(a, s_a), min(b, s_b), j) for a, b, j in arcs if a < s_b and b > s_a]
@@ -623,6 +632,11 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
                       method=_method(M, n_arcs, len(singular)))
     sol.restart = None if singular else warm
     return sol
+
+
+def _span(pd, start, end):
+    """(s_a, s_b) of a piece from start to end ((s, sd), or None: the path's ends)."""
+    return 0.0 if start is None else start[0], pd.length if end is None else end[0]
 
 
 def _singular_state(point, ds):
@@ -738,8 +752,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     seed = _Seed(guess, arcs)
     rpd = pd.reversed()
     T = guess.duration
-    s_a = 0.0 if start is None else start[0]
-    s_b = pd.length if end is None else end[0]
+    s_a, s_b = _span(pd, start, end)
     nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits)
     for _ in range(max_refine + 1):
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,

@@ -373,11 +373,11 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
         while True:
             kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, hs, kk, KMAX, val, der, tau,
                       k1, k2, k3, k4, tmp, yn)
-            if not (yn[1] > 0.0 and yn[0] < s_f):
-                break
+            # a step that ends past s_f or at sd <= 0 is cut below (at s_f, at rest): its
+            # error is checked too, or a short shot in fast dynamics takes one wild step
             u5, arc5, H5, kk, j5 = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der,
                                        tau, k5)
-            fresh = True
+            fresh = yn[1] > 0.0 and yn[0] < s_f
             if hs <= hmin:
                 break
             err = 0.0

@@ -56,6 +56,7 @@ _KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT:
          EXIT_HI: K.SEG_EXIT, EXIT_LO: K.SEG_EXIT}
 _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
+MAX_GROWTH = 2.0          # e-folds of growth() a segment may span (a factor of 7.4)
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
 
 
@@ -407,11 +408,12 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None):
     g = seed.guess
     s_b = pd.length if s_b is None else s_b
     t_a, t_b = np.interp([s_a, s_b], g.s, g.t)
-    s_q = g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0]
+    s_q = list(g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0])
     margin = 0.5 * float(np.max(np.diff(g.s)))
     nodes = []
     for a, b, j in seed.arcs:
         nodes += [(a, ENTRY, j), (b, (limit_exits or {}).get((j, b), EXIT), j)]
+    s_q += _steadying(pd, seed, sorted([s_a, s_b] + s_q + [n[0] for n in nodes]))
     for s in s_q:
         if any(a - margin < s < b + margin for a, b, _ in seed.arcs):
             if any(a + margin < s < b - margin for a, b, _ in seed.arcs):
@@ -419,6 +421,45 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None):
             continue
         nodes.append((s, FIXED, -1))
     return _with_meeting(s_b, sorted(nodes))
+
+
+def growth(pd, seed):
+    """
+    (s, E): E(s) = integral of lambda dt from 0 along the seed's motion, on a grid 8 times
+    pd's: the e-folds by which a perturbation of the costates grows on an interior arc.
+
+    At a fixed s, the interior law u = -(m.(b x + g) + lam2 / (2 eps^2)) / |m|^2 makes
+    (sd, lam2) a Hamiltonian pair whose linearisation has eigenvalues +-lambda,
+    lambda^2 = 2 b.(tau + 2 b x) / |m|^2 (tau = m u + b x + g; the absolute value is taken:
+    an oscillation that fast is as hard to follow). It is large where |m| is small: where the
+    path nearly turns back (a sharp turn of a random walk, |q'(s)| near 0) and where the
+    arm's inertia along the path is small.
+    """
+    t = (np.arange(8) + 0.5) / 8.0
+    s = (pd.s[:-1, None] + np.diff(pd.s)[:, None] * t).ravel()     # midpoints of the grid
+    # the seed's own motion: x = sd^2 linear, u = x' / 2 constant on its intervals
+    gs, gx = seed.guess.s, seed.guess.x
+    k = np.clip(np.searchsorted(gs, s) - 1, 0, len(gs) - 2)
+    u = 0.5 * (gx[k + 1] - gx[k]) / (gs[k + 1] - gs[k])
+    x = np.maximum(gx[k] + 2.0 * u * (s - gs[k]), 1e-300)
+    m, b, g = pd.evaluate(s)
+    tau = m * u[:, None] + b * x[:, None] + g
+    lam = np.sqrt(np.abs(2.0 * np.sum(b * (tau + 2.0 * b * x[:, None]), axis=1)) /
+                  np.maximum(np.sum(m * m, axis=1), 1e-300))
+    edges = np.concatenate([[pd.s[0]], 0.5 * (s[1:] + s[:-1]), [pd.s[-1]]])
+    return edges, np.concatenate([[0.0], np.cumsum(lam / np.sqrt(x) * np.diff(edges))])
+
+
+def _steadying(pd, seed, pos):
+    """Junctions to add between the sorted positions pos so that no segment spans more
+    than MAX_GROWTH e-folds of growth(pd, seed), at equal fractions of it."""
+    s, E = growth(pd, seed)
+    e = np.interp(pos, s, E)
+    extra = []
+    for ea, eb in zip(e[:-1], e[1:]):
+        k = int(np.ceil((eb - ea) / MAX_GROWTH))
+        extra += list(np.interp(ea + (eb - ea) * np.arange(1, k) / max(k, 1), E, s))
+    return extra
 
 
 def _with_meeting(s_b, nodes):

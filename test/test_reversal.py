@@ -4,6 +4,9 @@ reverse): the arm stops at the reversal waypoint and the pieces between are plan
 rest to rest. pmp answers them, at the optimum of the same pieces by an independent
 converged direct solve, and the published samples are the motion: at rest at the
 reversal, effort = inverse dynamics, accelerations = the derivative of the velocities.
+
+Paths that nearly turn back (a sharp turn; a random walk's waypoints) are not split: the
+spline's tangent |q'(s)| nearly vanishes there, and pmp plans through them.
 """
 
 import numpy as np
@@ -11,7 +14,7 @@ import pytest
 
 from te_planner.examples import random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
-from te_planner.path import reversals
+from te_planner.path import JointPath, reversals
 from te_planner.planner import Planner, PlannerSettings
 
 from conftest import direct_converged
@@ -112,3 +115,64 @@ def test_a_straight_reversal_loses_nothing(arm):
         r = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'pmp')
         costs, whole, _ = direct_converged(arm, w, eps2)
         assert abs(r.cost / whole - 1) < 1e-4, (eps2, r.cost, costs, whole)
+
+
+def _turn(angle):
+    """A, B, C: from B the path turns back by angle degrees (180: straight back to A)."""
+    a, b = np.array(A), np.array([0.5, 0.3])
+    th = np.deg2rad(180.0 - angle)
+    rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    return np.array([a, b, b + rot @ (a - b)])
+
+
+def _walk(k, seed, step=0.05):
+    """k waypoints of the built-in arm, a random walk of steps up to step rad per joint."""
+    return np.cumsum(np.random.default_rng(seed).uniform(-step, step, (k, 2)), axis=0)
+
+
+def _check_smooth_samples(model, r):
+    """Effort = inverse dynamics, torques within the limits, accelerations = the central
+    difference of the velocities (within 5 % of the largest)."""
+    tr = r.trajectory
+    ref = np.array([model.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
+    np.testing.assert_allclose(tr.tau, ref, atol=1e-8)
+    assert np.all(np.abs(tr.tau) <= model.torque_limits * (1 + 1e-6))
+    diff = (tr.qd[2:] - tr.qd[:-2]) / (tr.t[2:] - tr.t[:-2])[:, None]
+    err = np.max(np.abs(diff - tr.qdd[1:-1])) / np.max(np.abs(tr.qdd))
+    assert err < 0.05, err
+
+
+@pytest.mark.parametrize('angle', [175.0, 179.0])
+@pytest.mark.parametrize('eps2', [0.01, 1e-4])
+def test_sharp_turn_planned_by_pmp_against_direct(arm, angle, eps2):
+    """|q'(s)| down to 0.044 (175 degrees) and 0.0087 (179): m(s) nearly vanishes, the
+    costates there grow fast (multiple.growth), and the junctions follow that growth."""
+    w = _turn(angle)
+    path_speed = np.linalg.norm(JointPath(w)(np.linspace(0, JointPath(w).length, 20001), 1),
+                                axis=1)
+    assert path_speed.min() < 0.05
+    r = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'pmp',
+                          PlannerSettings(sample_period=PERIOD))
+    assert r.success and r.method == 'pmp', r.message
+    # at 0.01 the conic solver loses accuracy on 2000 intervals; at 1e-4 direct converges
+    # at first order only
+    grids = (250, 500, 1000) if eps2 >= 0.01 else (500, 1000, 2000)
+    costs, limit, _ = direct_converged(arm, w, eps2, grids=grids)
+    assert abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)
+    _check_smooth_samples(arm, r)
+
+
+def test_random_walk_planned_by_pmp_against_direct(arm):
+    """30 waypoints 0.05 rad apart (|q'(s)| down to 0.016 at its sharpest turn): before
+    the junctions followed the costates' growth, every shooting strategy failed here. Its
+    optimum rides a torque limit for 1 ms, where the acceleration changes by half its
+    range within a millisecond: the samples are 0.1 ms apart, so that the central
+    difference of the velocities follows it."""
+    w = _walk(30, 0)
+    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'pmp', PlannerSettings(sample_period=1e-4))
+    assert r.success and r.method == 'pmp', r.message
+    # direct converges slowly here (about second order from 750 intervals)
+    costs, limit, order = direct_converged(arm, w, 0.01, grids=(750, 1500, 3000))
+    assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
+    _check_smooth_samples(arm, r)

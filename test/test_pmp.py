@@ -195,3 +195,22 @@ def test_near_duplicate_waypoint_in_a_smooth_path(planner, arm):
     # 39 segments: the extrapolation needs the finer grids to be in its asymptotic range
     _, limit, _ = direct_converged(arm, w, 0.01, grids=(400, 800, 1600))
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, limit)
+
+
+def test_the_motion_ends_at_rest_without_a_jump(arm):
+    """
+    The last node of a shot is its rest point, found from the shot's own last step (one
+    RK4 step); the motion between nodes takes four steps there, which can still be moving
+    a few 1e-9 rad/s at that time. The rest point is then moved to where that motion comes
+    to rest. Found by the fuzz test (coarse steps, near the time optimum): the last sample's
+    acceleration missed the derivative of the velocity by 3.3e-3, and the strict check
+    made the answer an internal error.
+    """
+    s = PlannerSettings(pmp_steps=100, sample_period=0.0625, planning_timeout=30.0,
+                        strict_checks=True)
+    r = Planner(arm).plan(arm.joint_names, [[0.0, 0.0], [0.5, 0.0], [0.5, -0.5]], 1e-4, 'pmp', s)
+    assert r.success and r.method == 'pmp', r.message
+    t_f = r.motion.duration
+    for dt in (1e-7 * t_f, 1e-5 * t_f):
+        _, sd, sdd = r.motion.state(np.array([t_f - dt]))
+        assert sd[0] / dt == pytest.approx(-sdd[0], rel=1e-4)

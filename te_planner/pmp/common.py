@@ -243,13 +243,23 @@ def _rest_where_it_stops(motion, iterations=60):
     from the node before it (ShotMotion.state), comes to rest: the rest point's time from
     the shot's own steps can be a few ns later, and the motion would then sit at rest with
     the decelerating control until it (the derivative of the velocity there, not the
-    published acceleration, is then 0). Bisection on sd > 0 in the last interval.
+    published acceleration, is then 0): bisection on sd > 0 in the last interval. Or a few
+    ns earlier, and the motion would jump to rest: Newton steps on sd = 0 past it.
     """
     t = motion.t
     if len(t) < 2 or not t[-1] > t[-2]:
         return
     lo, hi = t[-2], t[-1]
-    if motion.state(np.array([np.nextafter(hi, lo)]))[1][0] > 0.0:
+    _, sd, u = motion.state(np.array([np.nextafter(hi, lo)]))
+    if sd[0] > 0.0:
+        # still moving there (the shot's last step is one RK4 step, the motion between
+        # nodes takes four, so they differ by a few 1e-9 in sd): the rest point later, where
+        # the motion comes to rest, so that it ends without a jump in speed
+        for _ in range(4):
+            if not (sd[0] > 0.0 and u[0] < 0.0):
+                return
+            t[-1] = hi = hi + sd[0] / -u[0]
+            _, sd, u = motion.state(np.array([np.nextafter(hi, lo)]))
         return
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)

@@ -202,6 +202,13 @@ class _Problem:
                              dV * V - torque_bounds(self.pd, arr[1], V)[kind == EXIT_HI]])
         return np.array([arr[5] - Z[c]])
 
+    def ordered(self, Z):
+        """Whether the junctions at Z are in increasing s: an entry or exit moved onto or
+        past a neighbour would make a segment run backwards to its target."""
+        s_a, s_b = _span(self.pd, self.start, self.end)
+        pos = [s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b]
+        return bool(np.all(np.diff(pos) > 0.0))
+
     def residual(self, Z, out=None):
         """(R, arrivals); R is None if a segment does not reach its end."""
         if out is None:
@@ -719,6 +726,20 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
         prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, _merged(arcs), n_seg,
                                                 n_steps, deadline, tol, max_refine, start,
                                                 end, limit_exits)
+        if not prob.ordered(Z):
+            # an entry or exit moved onto or past a neighbouring junction (Newton's iterates
+            # may; a motion, whose segments would run backwards, may not): the arcs where
+            # they converged, the junctions placed again around them
+            moved = _moved_arcs(prob, Z)
+            if sorted(moved) == sorted(_merged(arcs)):
+                raise PmpFailure('an entry or exit of a velocity boundary arc moves past a '
+                                 'neighbouring junction')
+            limit_exits = {(j, b_new): limit_exits[(j, b)]
+                           for (_, b, j), (_, b_new, _) in zip(_merged(arcs), moved)
+                           if (j, b) in limit_exits}
+            arcs = moved
+            tried.append('arcs moved')
+            continue
         try:
             parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
         except _Inadmissible as exc:
@@ -737,6 +758,18 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
             arcs = arcs + [_new_arc(arcs, s, joint, h)]
     raise PmpFailure('its motion still breaks velocity limits after adding arcs for '
                      + ', '.join(tried))
+
+
+def _moved_arcs(prob, Z):
+    """The velocity arcs [(s_in, s_out, joint)] of prob, at their entries and exits at Z."""
+    arcs = []
+    for i, (_, kind, j) in enumerate(prob.nodes[:-1], start=1):
+        if kind == ENTRY:
+            arcs.append([prob.position(i, Z), None, j])
+        elif kind in EXITS:
+            next(a for a in reversed(arcs) if a[2] == j and a[1] is None)[1] = \
+                prob.position(i, Z)
+    return [tuple(a) for a in arcs]
 
 
 def _limit_exits(prob, Z, segments):

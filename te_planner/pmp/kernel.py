@@ -44,6 +44,7 @@ INADMISSIBLE = 9
 
 NSUB = 32          # sub-steps of a step in which the control law switches
 STEP_TOL = 1e-7    # local error indicator bound of a step (relative), see shoot
+CROSS_TOL = 1e-6   # the same for a step that ends past its target or at rest
 DENSE_SUB = 4      # sub-steps of a node interval when a sample is integrated inside it
 
 VELOCITY = 2       # arc code: on a velocity boundary
@@ -374,7 +375,9 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             kk = _rk4(grid, coef, tlo, thi, vst, eps2, y, hs, kk, KMAX, val, der, tau,
                       k1, k2, k3, k4, tmp, yn)
             # a step that ends past s_f or at sd <= 0 is cut below (at s_f, at rest): its
-            # error is checked too, or a short shot in fast dynamics takes one wild step
+            # error is checked too, against CROSS_TOL, or a short shot in fast dynamics takes
+            # one wild step (against STEP_TOL the residual of multiple shooting would jump
+            # where a perturbation flips a last step between accepted and cut)
             u5, arc5, H5, kk, j5 = rhs(grid, coef, tlo, thi, vst, eps2, yn, kk, KMAX, val, der,
                                        tau, k5)
             fresh = yn[1] > 0.0 and yn[0] < s_f
@@ -384,7 +387,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             for i in range(4):
                 err = max(err, abs(hs / 6.0 * (k4[i] - k5[i])) / (abs(y[i]) + abs(yn[i])
                                                                    + atol[i]))
-            if not err > STEP_TOL:
+            if not err > (STEP_TOL if fresh else CROSS_TOL):
                 break
             hs = max(hmin, hs * max(0.2, 0.9 * (STEP_TOL / err) ** (1.0 / 3.0)))
         status = -1

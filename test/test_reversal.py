@@ -37,23 +37,31 @@ def test_reversals_are_found():
     assert reversals([A, B, [2.0, 1.0]]) == []           # straight on
 
 
+def _check_smooth_samples(model, r, away=slice(None)):
+    """Effort = inverse dynamics, torques within the limits, accelerations = the central
+    difference of the velocities (within 5 % of the largest) at the inner samples where
+    away holds (default: all)."""
+    tr = r.trajectory
+    ref = np.array([model.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
+    np.testing.assert_allclose(tr.tau, ref, atol=1e-8)
+    assert np.all(np.abs(tr.tau) <= model.torque_limits * (1 + 1e-6))
+    diff = (tr.qd[2:] - tr.qd[:-2]) / (tr.t[2:] - tr.t[:-2])[:, None]
+    err = np.max(np.abs(diff - tr.qdd[1:-1])[away]) / np.max(np.abs(tr.qdd))
+    assert err < 0.05, err
+
+
 def _check_samples(model, r, waypoints):
     tr = r.trajectory
     assert tr.t[0] == 0.0 and np.all(np.diff(tr.t) > 0)
     np.testing.assert_allclose(np.diff(tr.t)[:-1], PERIOD, atol=1e-12)
     np.testing.assert_allclose(tr.q[0], waypoints[0], atol=1e-12)
     np.testing.assert_allclose(tr.q[-1], waypoints[-1], atol=1e-12)
-    ref = np.array([model.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
-    np.testing.assert_allclose(tr.tau, ref, atol=1e-8)
-    assert np.all(np.abs(tr.tau) <= model.torque_limits * (1 + 1e-6))
     # accelerations: the central difference of the velocities, except across a reversal,
     # where the acceleration jumps (two pieces from rest)
     t_stop = r.motion.starts[1:-1]
     mid = 0.5 * (tr.t[2:] + tr.t[:-2])
-    away = np.all(np.abs(mid[:, None] - t_stop[None, :]) > 2 * PERIOD, axis=1)
-    diff = (tr.qd[2:] - tr.qd[:-2]) / (tr.t[2:] - tr.t[:-2])[:, None]
-    err = np.max(np.abs(diff - tr.qdd[1:-1])[away]) / np.max(np.abs(tr.qdd))
-    assert err < 0.05, err
+    _check_smooth_samples(model, r,
+                          np.all(np.abs(mid[:, None] - t_stop[None, :]) > 2 * PERIOD, axis=1))
     # at rest at each reversal waypoint
     s, sd, _ = r.motion.state(t_stop)
     np.testing.assert_array_equal(sd, 0.0)
@@ -130,27 +138,14 @@ def _walk(k, seed, step=0.05):
     return np.cumsum(np.random.default_rng(seed).uniform(-step, step, (k, 2)), axis=0)
 
 
-def _check_smooth_samples(model, r):
-    """Effort = inverse dynamics, torques within the limits, accelerations = the central
-    difference of the velocities (within 5 % of the largest)."""
-    tr = r.trajectory
-    ref = np.array([model.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
-    np.testing.assert_allclose(tr.tau, ref, atol=1e-8)
-    assert np.all(np.abs(tr.tau) <= model.torque_limits * (1 + 1e-6))
-    diff = (tr.qd[2:] - tr.qd[:-2]) / (tr.t[2:] - tr.t[:-2])[:, None]
-    err = np.max(np.abs(diff - tr.qdd[1:-1])) / np.max(np.abs(tr.qdd))
-    assert err < 0.05, err
-
-
 @pytest.mark.parametrize('angle', [175.0, 179.0])
 @pytest.mark.parametrize('eps2', [0.01, 1e-4])
 def test_sharp_turn_planned_by_pmp_against_direct(arm, angle, eps2):
     """|q'(s)| down to 0.044 (175 degrees) and 0.0087 (179): m(s) nearly vanishes, the
     costates there grow fast (multiple.growth), and the junctions follow that growth."""
     w = _turn(angle)
-    path_speed = np.linalg.norm(JointPath(w)(np.linspace(0, JointPath(w).length, 20001), 1),
-                                axis=1)
-    assert path_speed.min() < 0.05
+    path = JointPath(w)
+    assert np.min(np.linalg.norm(path(np.linspace(0, path.length, 20001), 1), axis=1)) < 0.05
     r = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'pmp',
                           PlannerSettings(sample_period=PERIOD))
     assert r.success and r.method == 'pmp', r.message

@@ -723,19 +723,20 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
     """
     tried, limit_exits = [], {}
     for _ in range(4):
-        prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, _merged(arcs), n_seg,
-                                                n_steps, deadline, tol, max_refine, start,
-                                                end, limit_exits)
+        merged = _merged(arcs)
+        prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, merged, n_seg, n_steps,
+                                                deadline, tol, max_refine, start, end,
+                                                limit_exits)
         if not prob.ordered(Z):
             # an entry or exit moved onto or past a neighbouring junction (Newton's iterates
             # may; a motion, whose segments would run backwards, may not): the arcs where
-            # they converged, the junctions placed again around them
+            # they converged (in the order of merged), the junctions placed again around them
             moved = _moved_arcs(prob, Z)
-            if sorted(moved) == sorted(_merged(arcs)):
+            if moved == merged:
                 raise PmpFailure('an entry or exit of a velocity boundary arc moves past a '
                                  'neighbouring junction')
             limit_exits = {(j, b_new): limit_exits[(j, b)]
-                           for (_, b, j), (_, b_new, _) in zip(_merged(arcs), moved)
+                           for (_, b, j), (_, b_new, _) in zip(merged, moved)
                            if (j, b) in limit_exits}
             arcs = moved
             tried.append('arcs moved')

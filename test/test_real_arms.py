@@ -193,6 +193,27 @@ def test_an_entry_that_moves_past_a_junction(monkeypatch):
     assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-6
 
 
+def test_a_velocity_limit_grazed_between_nodes():
+    """
+    The Kinova arm's 15-waypoint walk at eps^2 = 1e-2: between two velocity arcs (joints 6
+    and 4) a short interior arc grazes joint 1's limit between two nodes, both of which keep
+    it (3.2e-5 beyond it at 0.1 ms samples, 1.8e-5 at the published 1 ms ones). The check
+    now looks between nodes too and adds the arc: the motion, sampled every 0.1 ms, keeps
+    every velocity limit, and the cost is direct converged's.
+    """
+    model = RobotModel.from_urdf_file(example_robot_urdf('kinova_description/robots/kinova.urdf'))
+    names = model.joint_names[:6]
+    sub = model.subset(names)
+    w = random_walk_waypoints(model, names, 15, 0)
+    r = Planner(model).plan(names, w, 0.1, 'pmp',
+                            PlannerSettings(sample_period=0.001, strict_checks=True))
+    assert r.success and r.method == 'pmp', r.message
+    s, sd, _ = r.motion.state(np.arange(0.0, r.motion.duration, 1e-4))
+    assert np.max(np.abs(r.path(s, 1) * sd[:, None]) / sub.velocity_limits) <= 1 + 1e-6
+    costs, limit, _ = direct_converged(sub, w, 1e-2, (500, 1000, 2000))
+    assert abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)
+
+
 def _seed(pd, eps2):
     """The seed of multiple shooting at eps2 on pd's grid."""
     return solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))

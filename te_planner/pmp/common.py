@@ -316,16 +316,33 @@ def pd_dq(pd, s):
 
 
 def velocity_excess(pd, motion, tol):
-    """(s, joint) where the motion's nodes break a velocity limit most, if by more than tol;
-    None if they keep every limit."""
-    over = velocity_excesses(pd, motion.y, tol)
+    """(s, joint) where the motion breaks a velocity limit most, at its nodes or between
+    them (between_nodes), if by more than tol; None if it keeps every limit."""
+    over = velocity_excesses(pd, between_nodes(motion), tol)
     return over[0] if over else None
+
+
+# points per interval between nodes at which the velocity limits are checked: a motion on
+# an interior or torque-bound arc can graze a limit between two nodes (by 3e-5 of it, on the
+# Kinova arm, where both nodes kept it)
+BETWEEN = 4
+
+
+def between_nodes(motion, per=BETWEEN):
+    """(s, sd) (K, 2) of the motion at its nodes and ``per`` points evenly inside each
+    interval between them, in time order (the motion between nodes: ShotMotion.state)."""
+    t = motion.t
+    f = np.arange(per + 1) / (per + 1)
+    ts = np.append((t[:-1, None] + f[None, :] * np.diff(t)[:, None]).ravel(), t[-1])
+    s, sd, _ = motion.state(ts)
+    return np.column_stack([s, sd])
 
 
 def velocity_excesses(pd, y, tol):
     """
-    Where the nodes y (K, 5) break velocity limits by more than tol: [(s, joint)], the
-    worst node of each run of nodes beyond the same joint's limit, the worst run first.
+    Where the states y (K, >= 2: s, sd, ...) in time order break velocity limits by more
+    than tol: [(s, joint)], the worst state of each run of states beyond the same joint's
+    limit, the worst run first.
     """
     if pd.v_max is None:
         return []

@@ -45,8 +45,9 @@ from scipy.optimize import brentq
 from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from . import kernel as K
-from .common import (PmpFailure, PmpSolution, PlanningTimeout, initial_costate, integrate,
-                     join, recorded, shot_motion, velocity_excesses)
+from .common import (PmpFailure, PmpSolution, PlanningTimeout, ShotMotion, between_nodes,
+                     initial_costate, integrate, join, recorded, shot_motion,
+                     velocity_excesses)
 
 FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
 # an exit from a velocity boundary where its control reaches the upper or lower torque limit
@@ -750,7 +751,8 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
             limit_exits.update(exits)
             tried.append(f'{len(exits)} exits onto torque limits')
             continue
-        over = velocity_excesses(pd, np.concatenate([p[1] for p in parts]), tol)
+        *nodes, bjoint = join(parts)
+        over = velocity_excesses(pd, between_nodes(ShotMotion(*nodes, pd, eps2, bjoint)), tol)
         if not over:
             return prob, Z, out, merit, warm, parts, hmax
         # the optimum rides limits the seed did not: add those arcs and solve again

@@ -514,7 +514,8 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
     (bjoint: the velocity boundary it rides, -1: none), as the shot itself was: RK4
     steps of a DENSE_SUB-th of the node interval, or an NSUB-th where the law switches
     inside it (the law differs at its two nodes). Where two nodes share a time (a junction of shot
-    pieces) the later one is used. A time at or after the last node gives that node.
+    pieces) the later one is used. A time at or after the last node gives that node. An
+    interval with the same ridden boundary at both nodes is on it throughout (mode FORCE).
     """
     n = tau_lo.shape[0]
     vst = vst.copy()
@@ -530,6 +531,7 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
     tmp = np.empty(5)
     K = t_nodes.shape[0]
     KMAX = grid.shape[0] - 2
+    mode0 = vst[n + 1]
     node = 0
     kk = 0
     for i in range(t_out.shape[0]):
@@ -539,6 +541,12 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
         last = t >= t_nodes[K - 1]
         base = K - 1 if last else node
         vst[n] = bjoint[base]
+        # an interval that is on one ridden boundary at both its nodes rides it throughout,
+        # as the shot did (FORCE: also where the boundary's control is at a torque limit,
+        # as where the motion enters the boundary from that limit or exits onto it)
+        vst[n + 1] = mode0
+        if not last and bjoint[node] >= 0 and bjoint[node + 1] == bjoint[node]:
+            vst[n + 1] = float(int(mode0) | FORCE)
         for c in range(5):
             y[c] = y_nodes[base, c]
         span = 0.0 if last else t - t_nodes[node]

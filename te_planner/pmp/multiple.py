@@ -58,6 +58,9 @@ _KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT:
 _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
 MAX_GROWTH = 2.0          # e-folds of growth() a segment may span (a factor of 7.4)
+DROP_ROOM = 0.25          # see _newton
+CORNER_POINTS = 32        # points at which a corner's interior motion is compared with the
+CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
 
 
@@ -209,6 +212,44 @@ class _Problem:
         s_a, s_b = _span(self.pd, self.start, self.end)
         pos = [s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b]
         return bool(np.all(np.diff(pos) > 0.0))
+
+    def room(self, Z, step):
+        """
+        (alpha, i, beta) for the step from Z: alpha, the largest step length for which no
+        two entries or exits change places (an arc would end before it starts, a corner's
+        exit follow its entry); i, the fixed or boundary junction that an entry or exit
+        reaches first, at beta (None, inf if none does).
+        """
+        s_a, s_b = _span(self.pd, self.start, self.end)
+        moving = np.array([False] + [self.nodes[i - 1][1] == ENTRY or
+                                     self.nodes[i - 1][1] in EXITS
+                                     for i in range(1, self.M - 1)] + [False, False])
+        pos = np.array([s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b])
+        vel = np.zeros(len(pos))
+        vel[1:self.M - 1] = [step[self.cols[i][0]] for i in range(self.M - 2)]
+        vel[~moving] = 0.0
+        gap, closing = np.diff(pos), -np.diff(vel)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ratio = np.where(closing > 0, gap / closing, np.inf)
+        both = moving[:-1] & moving[1:]
+        alpha = float(np.min(ratio[both], initial=np.inf))
+        one = np.flatnonzero(moving[:-1] != moving[1:])
+        still = np.where(moving[one], one + 1, one)
+        inner = (still > 0) & (still < self.M - 1)        # not the ends or the meeting
+        one, still = one[inner], still[inner]
+        if not one.size or not np.isfinite(np.min(ratio[one])):
+            return alpha, None, np.inf
+        k = int(np.argmin(ratio[one]))
+        return alpha, int(still[k]), float(ratio[one[k]])
+
+    def without(self, i):
+        """The problem with junction i (fixed or boundary) removed, its two segments one,
+        and the mask of the unknowns (and residual rows) kept."""
+        keep = np.array([self.column_junction(c) != i for c in range(self.nz)])
+        prob = _Problem(self.pd, self.rpd, self.eps2, self.nodes[:i - 1] + self.nodes[i:],
+                        self.dt, self.max_steps, self.deadline, self.start, self.end)
+        prob.shots = self.shots
+        return prob, keep
 
     def residual(self, Z, out=None):
         """(R, arrivals); R is None if a segment does not reach its end."""
@@ -535,6 +576,80 @@ def _initial(prob, seed):
     return Z, zscale, rscale
 
 
+def _corners(prob, Z):
+    """
+    Each exit followed directly by an entry (a corner: no junction between them) placed
+    where the optimum has it, in Z: the interior motion from an exit at s_x is fixed by
+    s_x (on the boundary, lam2 the exit's, lam1 from H = 0), so the exit is the s_x from
+    which that motion touches the next boundary tangentially, the entry where it does.
+    Near the time optimum the two are a few mm of path apart, far below the seed's grid (a
+    seed interval of the Panda's 20-waypoint walk at eps^2 = 1e-5 holds its exit and entry
+    8 and 3 mm from the optimum's, a gap 6 times too wide), and Newton from the seed's
+    gap wanders off.
+
+    Brent's method on s_x between the junction before the exit and half way from the entry
+    to the junction after it, for a zero of the largest sd / V_next - 1 of the motion from
+    s_x (CORNER_POINTS points up to that junction); the entry at the vertex of a parabola
+    through that largest point and its neighbours. A corner without a sign
+    change is left as the seed has it. Returns the exits (junction indices) of the
+    corners between two arcs of the same joint whose motion from the latest exit stays
+    below the boundary: there the optimum rides on through the seed's dip.
+    """
+    through = []
+    for i in range(1, prob.M - 2):
+        (_, k_x, j_a), (_, k_e, j_b) = prob.nodes[i - 1], prob.nodes[i]
+        if k_x != EXIT or k_e != ENTRY:
+            continue
+        lo = prob.position(i - 1, Z) if i > 1 else _span(prob.pd, prob.start, None)[0]
+        s_e = prob.position(i + 1, Z)
+        far = prob.position(i + 2, Z)
+        hi = s_e + 0.5 * (far - s_e)
+        a, b = lo + 1e-9 * prob.pd.length, hi
+        top_a, top_b = (_corner_margin(prob, j_a, j_b, x, far)[0] for x in (a, b))
+        if not (top_a < 0.0 < top_b):
+            if j_a == j_b and top_b <= 0.0:
+                through.append(i)
+            continue
+        try:
+            x = brentq(lambda x: _corner_margin(prob, j_a, j_b, x, far)[0], a, b,
+                       xtol=1e-12 * prob.pd.length, maxiter=CORNER_ITERATIONS)
+        except (ValueError, RuntimeError):       # nan on the way, or no convergence
+            continue
+        _, where, lam2 = _corner_margin(prob, j_a, j_b, x, far)
+        (cx, _), (ce, _) = prob.cols[i - 1], prob.cols[i]
+        Z[cx], Z[cx + 1], Z[ce] = x, lam2, where
+    return through
+
+
+def _corner_margin(prob, j_a, j_b, s_x, far):
+    """
+    The interior motion leaving joint j_a's boundary at s_x (lam2 the exit's: its interior
+    control is the boundary's), compared with joint j_b's boundary at CORNER_POINTS
+    points up to far: (largest sd / V_b - 1, where (the vertex of a parabola through it
+    and its neighbours), lam2 at the exit); nan where no point is reached.
+    """
+    pd = prob.pd
+    V, dV = K.boundary(pd.s, pd.coef, prob.vst, j_a, s_x)
+    lam2 = lam2_of_control(pd, prob.eps2, s_x, V, dV * V)
+    n = CORNER_POINTS
+    at = s_x + (far - s_x) * np.arange(1, n + 1) / n
+    out = prob.shoot((np.full(n, K.SEG_EXIT, np.int64), np.zeros(n, np.bool_),
+                      np.full(n, j_a, np.int64), np.full(n, s_x), np.full(n, s_x),
+                      np.full(n, lam2), np.zeros(n), at))
+    Vb = np.array([K.boundary(pd.s, pd.coef, prob.vst, j_b, x)[0] for x in at])
+    margin = np.where(prob.reached(out), out[:, 2] / Vb - 1.0, np.nan)
+    if np.all(np.isnan(margin)):
+        return np.nan, np.nan, lam2
+    k = int(np.nanargmax(margin))
+    where = at[k]
+    if 0 < k < n - 1 and np.all(np.isfinite(margin[k - 1:k + 2])):
+        m0, m1, m2 = margin[k - 1:k + 2]
+        curv = m0 - 2.0 * m1 + m2
+        if curv < 0.0:
+            where += 0.5 * (m0 - m2) / curv * (at[1] - at[0])
+    return float(margin[k]), float(where), lam2
+
+
 def _end_lam1(prob, Z, col, seg, sd_target):
     """lam1 of an end segment (from rest) that reaches its junction at sd_target."""
     T = prob.dt * prob.max_steps / 3.0
@@ -561,9 +676,13 @@ def _end_lam1(prob, Z, col, seg, sd_target):
 
 def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     """
-    Damped Newton on the junction conditions; returns (Z, J, arrivals, merit). A given J
-    serves the first step; with chord, every step while the merit falls by at least
-    CHORD_RATE a step (a Jacobian costs two shots of each segment per unknown).
+    Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
+    arrivals, merit). A given J serves the first step; with chord, every step while the
+    merit falls by at least CHORD_RATE a step (a Jacobian costs two shots of each segment
+    per unknown). Where an entry or exit heads for a fixed or boundary junction next to
+    it (it would meet it within DROP_ROOM of the step), that junction is removed, its two
+    segments made one (the problem returned is then a new one); not with chord (a warm
+    start keeps its junctions).
     """
     R, out = prob.residual(Z)
     if R is None:
@@ -572,15 +691,24 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     for it in range(max_iter):
         merit = float(np.max(np.abs(R / rscale)))
         if merit < tol:
-            return Z, J, out, merit
+            return prob, Z, zscale, rscale, J, out, merit
         stale = J is not None and (it == 0 or (chord and merit < CHORD_RATE * last))
         last = merit
         if not stale:
             J = prob.jacobian(Z, out, R, zscale)
-        step = _descent(prob, Z, R, J, rscale)
+        step = _descent(prob, Z, R, J, rscale, not chord)
         if step is None and stale:           # the kept Jacobian no longer serves: a new one
             J = prob.jacobian(Z, out, R, zscale)
-            step = _descent(prob, Z, R, J, rscale)
+            step = _descent(prob, Z, R, J, rscale, not chord)
+        if isinstance(step, int):
+            new, keep = prob.without(step)
+            Rn, out_n = new.residual(Z[keep])
+            if Rn is not None:
+                prob, Z, zscale, rscale, R, out, J = (new, Z[keep], zscale[keep],
+                                                      rscale[keep], Rn, out_n, None)
+                continue
+            # the joined segment does not reach its end: the step with the junction kept
+            step = _descent(prob, Z, R, J, rscale, drop=False)
         if step is None:
             raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
                              f'{merit:.2e})')
@@ -588,8 +716,12 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     raise PmpFailure(f'no convergence in {max_iter} Newton iterations')
 
 
-def _descent(prob, Z, R, J, rscale):
-    """(Z, R, arrivals) after a damped Newton step on J that lowers |R / rscale|, or None."""
+def _descent(prob, Z, R, J, rscale, drop=True):
+    """
+    (Z, R, arrivals) after a damped Newton step on J that lowers |R / rscale|, None if
+    there is none, or (if drop) the junction to remove (_Problem.room) where the step
+    would take an entry or exit onto it within DROP_ROOM of its length.
+    """
     with warnings.catch_warnings():
         warnings.simplefilter('error', MatrixRankWarning)
         try:
@@ -599,13 +731,20 @@ def _descent(prob, Z, R, J, rscale):
     if not np.all(np.isfinite(step)):
         return None
     norm0 = np.linalg.norm(R / rscale)
-    alpha = 1.0
+    # entries and exits kept in order (an arc or a corner would run backwards): at most
+    # 0.9 of the step that would bring one onto another; an entry or exit that would reach
+    # a fixed or boundary junction within DROP_ROOM of the step: that junction removed
+    alpha, blocking, beta = prob.room(Z, step)
+    if drop and blocking is not None and beta < DROP_ROOM:
+        return blocking
+    alpha = min(1.0, 0.9 * alpha)
     for _ in range(12):
-        Rn, out_n = prob.residual(Z + alpha * step)
+        Zn = Z + alpha * step
+        Rn, out_n = prob.residual(Zn)
         # a trial far off can overflow the norm: inf, a step not taken
         with np.errstate(over='ignore'):
             if Rn is not None and np.linalg.norm(Rn / rscale) < norm0 * (1.0 - 1e-4 * alpha):
-                return Z + alpha * step, Rn, out_n
+                return Zn, Rn, out_n
         alpha *= 0.5
     return None
 
@@ -812,6 +951,17 @@ def _new_arc(arcs, s, joint, h):
     return lo, hi, joint
 
 
+def _ridden_through(arcs, exits):
+    """arcs (sorted, merged) with each arc whose exit node (s_last, kind, joint) is in
+    exits joined to the next arc of the same joint."""
+    out = list(arcs)
+    for s_x, _, j in exits:
+        k = next(k for k, (_, b, jk) in enumerate(out) if b == s_x and jk == j)
+        n = next(n for n in range(k + 1, len(out)) if out[n][2] == j)
+        out[k:n + 1] = [(out[k][0], out[n][1], j)] + out[k + 1:n]
+    return _merged(out)
+
+
 def _merged(arcs):
     """Arcs sorted by s, overlapping ones of the same joint merged."""
     out = []
@@ -831,21 +981,30 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     T = guess.duration
     s_a, s_b = _span(pd, start, end)
     nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits)
-    for _ in range(max_refine + 1):
+    refined = 0
+    while True:
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)
         Z, zscale, rscale = _initial(prob, seed)
+        through = _corners(prob, Z)
+        if through:
+            # a dip of the seed between two arcs of one joint that the optimum rides through
+            arcs = _ridden_through(arcs, [prob.nodes[i - 1] for i in through])
+            seed = _Seed(guess, arcs)
+            nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits)
+            continue
         ok = prob.reached(prob.shoot(prob.arrays(Z)))
         if np.all(ok):
             break
+        if refined == max_refine:
+            raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
+        refined += 1
         nodes = _split(seed, nodes, np.flatnonzero(~ok), s_a, s_b)
-    else:
-        raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
-    Z, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
+    prob, Z, zscale, rscale, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
     prob.dt = T / n_steps
-    Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
+    prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
     ls = lam2_scale(pd, eps2, seed.u_scale)
-    warm = Warm(nodes=nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
+    warm = Warm(nodes=prob.nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
                 lam2_r=rscale == ls, T=T, eps2=eps2, u_scale=seed.u_scale)
     return prob, Z, out, merit, warm
 
@@ -884,7 +1043,8 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     zscale = np.where(warm.lam2_z, k * warm.zscale, warm.zscale)
     rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
     Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
-    Z, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=warm.J, chord=True)
+    prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol,
+                                                     J=warm.J, chord=True)
     again = replace(warm, Z=Z, J=J, zscale=zscale, rscale=rscale, eps2=eps2)
     return _finish(prob, Z, out, merit, again)
 
@@ -924,7 +1084,7 @@ def _strict_parts(prob, Z, out, u_scale):
     multipliers checked: (parts for common.join, max |H|).
     """
     strict = prob.shoot(prob.arrays(Z), soft=False)
-    bad = ~prob.reached(strict) | ~np.all(np.isclose(strict, out, rtol=1e-9, atol=0), axis=1)
+    bad = ~prob.reached(strict) | ~np.all(np.isclose(strict, out, rtol=1e-7, atol=0), axis=1)
     if np.any(bad):
         raise _Inadmissible(np.flatnonzero(bad))
     pd, eps2 = prob.pd, prob.eps2

@@ -59,7 +59,7 @@ _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's s
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
 MAX_GROWTH = 2.0          # e-folds of growth() a segment may span (a factor of 7.4)
 DROP_ROOM = 0.25          # see _newton
-CORNER_POINTS = 32        # points at which a corner's interior motion is compared with the
+CORNER_POINTS = 12        # points at which a corner's interior motion is compared with the
 CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
 
@@ -576,10 +576,11 @@ def _initial(prob, seed):
     return Z, zscale, rscale
 
 
-def _corners(prob, Z):
+def _corners(prob, Z, short):
     """
-    Each exit followed directly by an entry (a corner: no junction between them) placed
-    where the optimum has it, in Z: the interior motion from an exit at s_x is fixed by
+    Each exit followed directly by an entry less than ``short`` after it (a corner: no
+    junction between them, closer than the seed resolves) placed where the optimum has
+    it, in Z: the interior motion from an exit at s_x is fixed by
     s_x (on the boundary, lam2 the exit's, lam1 from H = 0), so the exit is the s_x from
     which that motion touches the next boundary tangentially, the entry where it does.
     Near the time optimum the two are a few mm of path apart, far below the seed's grid (a
@@ -602,6 +603,8 @@ def _corners(prob, Z):
             continue
         lo = prob.position(i - 1, Z) if i > 1 else _span(prob.pd, prob.start, None)[0]
         s_e = prob.position(i + 1, Z)
+        if s_e - prob.position(i, Z) > short:
+            continue
         far = prob.position(i + 2, Z)
         hi = s_e + 0.5 * (far - s_e)
         a, b = lo + 1e-9 * prob.pd.length, hi
@@ -986,7 +989,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)
         Z, zscale, rscale = _initial(prob, seed)
-        through = _corners(prob, Z)
+        through = _corners(prob, Z, 2.0 * float(np.max(np.diff(guess.s))))
         if through:
             # a dip of the seed between two arcs of one joint that the optimum rides through
             arcs = _ridden_through(arcs, [prob.nodes[i - 1] for i in through])

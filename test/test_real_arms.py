@@ -3,6 +3,8 @@ Real arms from URDF (example-robot-data's Panda and UR5) with gravity; zero-iner
 velocity limits and infeasible problems.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,7 @@ from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
 from te_planner.direct import solve_direct
 from te_planner.pmp import kernel as pmp_kernel, multiple, phases
-from te_planner.pmp.common import seed_arcs
+from te_planner.pmp.common import ShotMotion, seed_arcs
 from te_planner.pmp.ladder import SEED_INTERVALS, seed_nodes
 
 from conftest import ARM_PATHS, direct_converged
@@ -210,6 +212,38 @@ def test_a_velocity_limit_grazed_between_nodes():
     assert np.max(np.abs(r.path(s, 1) * sd[:, None]) / sub.velocity_limits) <= 1 + 1e-6
     costs, limit, _ = direct_converged(sub, w, 1e-2, (500, 1000, 2000))
     assert abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)
+
+
+def test_the_motion_between_nodes_rides_the_boundary_its_nodes_ride(panda):
+    """
+    Between two nodes on one ridden velocity boundary the motion is on it, as the shot
+    was: multiple shooting rides a boundary from an entry to an exit whatever the interior
+    control and, by RIDE_SLACK, past a torque limit (where an entry comes from one). The
+    motion between nodes (kernel.dense, what the samples are) rode it only while the
+    interior control was above the boundary's and the torque limits allowed it, and left
+    it otherwise: it flew 4.7 % over the Panda's joint-3 limit within 1 ms after an entry
+    from its lower torque limit (the 20-waypoint walk at eps^2 = 1e-5, from a fine seed).
+    Here the interior control is 50 rad/s^2 below the boundary's.
+    """
+    names = panda.joint_names[:7]
+    path = JointPath(random_walk_waypoints(panda, names, 5, 0))
+    pd = compute_path_dynamics(panda.subset(names), path, path.grid(400))
+    vst = pd.velocity_state()
+    eps2 = 1e-4
+    s0, h = 0.5 * pd.length, 1e-3
+    j = int(np.argmin([pmp_kernel.boundary(pd.s, pd.coef, vst, k, s0)[0] for k in range(pd.n)]))
+    V, dV = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0)
+    m, b, g = (x[0] for x in pd.evaluate(np.array([s0])))
+    lam2 = -2.0 * eps2 * (m @ m * (dV * V - 50.0) + m @ (b * V * V + g))
+    wide = replace(pd, tau_lo=np.full(pd.n, -1e5), tau_hi=np.full(pd.n, 1e5))
+    V1, _ = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0 + V * h)
+    motion = ShotMotion(t=np.array([0.0, h]),
+                        y=np.array([[s0, V, 0.0, lam2, 0.0], [s0 + V * h, V1, 0.0, lam2, 0.0]]),
+                        dy=np.zeros((2, 5)), u=np.zeros(2), arc=np.full(2, pmp_kernel.VELOCITY),
+                        H=np.zeros(2), pd=wide, eps2=eps2, bjoint=np.array([j, j]))
+    s, sd, _ = motion.state(h * np.array([0.25, 0.5, 0.75]))
+    on = [pmp_kernel.boundary(pd.s, pd.coef, vst, j, x)[0] for x in s]
+    np.testing.assert_allclose(sd, on, rtol=1e-9)
 
 
 def _seed(pd, eps2):

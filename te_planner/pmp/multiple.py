@@ -59,7 +59,7 @@ _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's s
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
 MAX_GROWTH = 2.0          # e-folds of growth() a segment may span (a factor of 7.4)
 DROP_ROOM = 0.25          # see _newton
-CORNER_POINTS = 12        # points at which a corner's interior motion is compared with the
+CORNER_POINTS = 16        # points at which a corner's interior motion is compared with the
 CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
 
@@ -215,10 +215,12 @@ class _Problem:
 
     def room(self, Z, step):
         """
-        (alpha, i, beta) for the step from Z: alpha, the largest step length for which no
-        two entries or exits change places (an arc would end before it starts, a corner's
-        exit follow its entry); i, the fixed or boundary junction that an entry or exit
-        reaches first, at beta (None, inf if none does).
+        (alpha, pair, i, beta) for the step from Z: alpha, the largest step length for
+        which no two neighbouring entries or exits change places, pair, those two
+        junctions (i, i + 1) if they may be removed together (an arc that shrinks to
+        nothing, a dip between two arcs of one joint that closes), else None; i, the fixed
+        or boundary junction that an entry or exit reaches first, at beta (None, inf if
+        none does).
         """
         s_a, s_b = _span(self.pd, self.start, self.end)
         moving = np.array([False] + [self.nodes[i - 1][1] == ENTRY or
@@ -231,23 +233,30 @@ class _Problem:
         gap, closing = np.diff(pos), -np.diff(vel)
         with np.errstate(divide='ignore', invalid='ignore'):
             ratio = np.where(closing > 0, gap / closing, np.inf)
-        both = moving[:-1] & moving[1:]
-        alpha = float(np.min(ratio[both], initial=np.inf))
+        both = np.flatnonzero(moving[:-1] & moving[1:])
+        alpha, pair = np.inf, None
+        if both.size and np.isfinite(np.min(ratio[both])):
+            k = int(both[np.argmin(ratio[both])])
+            alpha = float(ratio[k])
+            (_, k_a, j_a), (_, k_b, j_b) = self.nodes[k - 1], self.nodes[k]
+            if j_a == j_b and (k_a == ENTRY) != (k_b == ENTRY):
+                pair = (k, k + 1)
         one = np.flatnonzero(moving[:-1] != moving[1:])
         still = np.where(moving[one], one + 1, one)
         inner = (still > 0) & (still < self.M - 1)        # not the ends or the meeting
         one, still = one[inner], still[inner]
         if not one.size or not np.isfinite(np.min(ratio[one])):
-            return alpha, None, np.inf
+            return alpha, pair, None, np.inf
         k = int(np.argmin(ratio[one]))
-        return alpha, int(still[k]), float(ratio[one[k]])
+        return alpha, pair, int(still[k]), float(ratio[one[k]])
 
-    def without(self, i):
-        """The problem with junction i (fixed or boundary) removed, its two segments one,
+    def without(self, *junctions):
+        """The problem with those junctions removed (the segments between them joined),
         and the mask of the unknowns (and residual rows) kept."""
-        keep = np.array([self.column_junction(c) != i for c in range(self.nz)])
-        prob = _Problem(self.pd, self.rpd, self.eps2, self.nodes[:i - 1] + self.nodes[i:],
-                        self.dt, self.max_steps, self.deadline, self.start, self.end)
+        keep = np.array([self.column_junction(c) not in junctions for c in range(self.nz)])
+        nodes = [n for i, n in enumerate(self.nodes, start=1) if i not in junctions]
+        prob = _Problem(self.pd, self.rpd, self.eps2, nodes, self.dt, self.max_steps,
+                        self.deadline, self.start, self.end)
         prob.shots = self.shots
         return prob, keep
 
@@ -590,8 +599,8 @@ def _corners(prob, Z, short):
 
     Brent's method on s_x between the junction before the exit and half way from the entry
     to the junction after it, for a zero of the largest sd / V_next - 1 of the motion from
-    s_x (CORNER_POINTS points up to that junction); the entry at the vertex of a parabola
-    through that largest point and its neighbours. A corner without a sign
+    s_x (CORNER_POINTS points up to that junction, the largest at the vertex of a parabola
+    through the largest point and its neighbours); the entry at that vertex. A corner without a sign
     change is left as the seed has it. Returns the exits (junction indices) of the
     corners between two arcs of the same joint whose motion from the latest exit stays
     below the boundary: there the optimum rides on through the seed's dip.
@@ -628,8 +637,9 @@ def _corner_margin(prob, j_a, j_b, s_x, far):
     """
     The interior motion leaving joint j_a's boundary at s_x (lam2 the exit's: its interior
     control is the boundary's), compared with joint j_b's boundary at CORNER_POINTS
-    points up to far: (largest sd / V_b - 1, where (the vertex of a parabola through it
-    and its neighbours), lam2 at the exit); nan where no point is reached.
+    points up to far: (largest sd / V_b - 1 and where, both at the vertex of a parabola
+    through the largest point and its neighbours, lam2 at the exit); nan where no point
+    is reached.
     """
     pd = prob.pd
     V, dV = K.boundary(pd.s, pd.coef, prob.vst, j_a, s_x)
@@ -644,13 +654,14 @@ def _corner_margin(prob, j_a, j_b, s_x, far):
     if np.all(np.isnan(margin)):
         return np.nan, np.nan, lam2
     k = int(np.nanargmax(margin))
-    where = at[k]
+    top, where = margin[k], at[k]
     if 0 < k < n - 1 and np.all(np.isfinite(margin[k - 1:k + 2])):
         m0, m1, m2 = margin[k - 1:k + 2]
         curv = m0 - 2.0 * m1 + m2
         if curv < 0.0:
             where += 0.5 * (m0 - m2) / curv * (at[1] - at[0])
-    return float(margin[k]), float(where), lam2
+            top = m1 - 0.125 * (m2 - m0) ** 2 / curv
+    return float(top), float(where), lam2
 
 
 def _end_lam1(prob, Z, col, seg, sd_target):
@@ -684,8 +695,9 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     merit falls by at least CHORD_RATE a step (a Jacobian costs two shots of each segment
     per unknown). Where an entry or exit heads for a fixed or boundary junction next to
     it (it would meet it within DROP_ROOM of the step), that junction is removed, its two
-    segments made one (the problem returned is then a new one); not with chord (a warm
-    start keeps its junctions).
+    segments made one, and so are an arc's entry and exit that head for each other, and
+    the exit and entry of a dip between two arcs of one joint (the problem returned is
+    then a new one); not with chord (a warm start keeps its junctions).
     """
     R, out = prob.residual(Z)
     if R is None:
@@ -703,8 +715,8 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
         if step is None and stale:           # the kept Jacobian no longer serves: a new one
             J = prob.jacobian(Z, out, R, zscale)
             step = _descent(prob, Z, R, J, rscale, not chord)
-        if isinstance(step, int):
-            new, keep = prob.without(step)
+        if isinstance(step, _Remove):
+            new, keep = prob.without(*step)
             Rn, out_n = new.residual(Z[keep])
             if Rn is not None:
                 prob, Z, zscale, rscale, R, out, J = (new, Z[keep], zscale[keep],
@@ -719,11 +731,17 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     raise PmpFailure(f'no convergence in {max_iter} Newton iterations')
 
 
+class _Remove(tuple):
+    """Junctions for _newton to remove."""
+
+
 def _descent(prob, Z, R, J, rscale, drop=True):
     """
     (Z, R, arrivals) after a damped Newton step on J that lowers |R / rscale|, None if
-    there is none, or (if drop) the junction to remove (_Problem.room) where the step
-    would take an entry or exit onto it within DROP_ROOM of its length.
+    there is none, or (if drop) the junctions to remove (a _Remove; _Problem.room): an
+    arc that the step would shrink to nothing, or a dip between two arcs of one joint
+    that it would close, within DROP_ROOM of its length; else a fixed or boundary
+    junction that it would take an entry or exit onto within DROP_ROOM.
     """
     with warnings.catch_warnings():
         warnings.simplefilter('error', MatrixRankWarning)
@@ -737,9 +755,11 @@ def _descent(prob, Z, R, J, rscale, drop=True):
     # entries and exits kept in order (an arc or a corner would run backwards): at most
     # 0.9 of the step that would bring one onto another; an entry or exit that would reach
     # a fixed or boundary junction within DROP_ROOM of the step: that junction removed
-    alpha, blocking, beta = prob.room(Z, step)
+    alpha, pair, blocking, beta = prob.room(Z, step)
+    if drop and pair is not None and alpha < DROP_ROOM:
+        return _Remove(pair)
     if drop and blocking is not None and beta < DROP_ROOM:
-        return blocking
+        return _Remove((blocking,))
     alpha = min(1.0, 0.9 * alpha)
     for _ in range(12):
         Zn = Z + alpha * step

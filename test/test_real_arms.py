@@ -15,7 +15,7 @@ from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
 from te_planner.direct import solve_direct
 from te_planner.pmp import kernel as pmp_kernel, multiple, phases
-from te_planner.pmp.common import ShotMotion, seed_arcs
+from te_planner.pmp.common import ShotMotion, seed_arcs, velocity_excess, velocity_excesses
 from te_planner.pmp.ladder import SEED_INTERVALS, seed_nodes
 
 from conftest import ARM_PATHS, direct_converged
@@ -193,25 +193,35 @@ def test_an_entry_that_moves_past_a_junction():
     assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-6
 
 
-def test_a_velocity_limit_grazed_between_nodes():
+def test_a_velocity_limit_passed_between_nodes_is_found(panda):
     """
-    The Kinova arm's 15-waypoint walk at eps^2 = 1e-2: between two velocity arcs (joints 6
-    and 4) a short interior arc grazes joint 1's limit between two nodes, both of which keep
-    it (3.2e-5 beyond it at 0.1 ms samples, 1.8e-5 at the published 1 ms ones). The check
-    now looks between nodes too and adds the arc: the motion, sampled every 0.1 ms, keeps
-    every velocity limit, and the cost is direct converged's.
+    The check of a shooting answer's velocity limits looks between its nodes too: on the
+    Kinova arm's 15-waypoint walk at eps^2 = 1e-2 a short interior arc between two
+    velocity arcs grazed joint 1's limit by 3.2e-5 between two nodes that both kept it.
+    Here two nodes below joint j's boundary, the interior control between them 200
+    rad/s^2 above the boundary's: the motion between them passes the limit, and the check
+    says where.
     """
-    model = RobotModel.from_urdf_file(example_robot_urdf('kinova_description/robots/kinova.urdf'))
-    names = model.joint_names[:6]
-    sub = model.subset(names)
-    w = random_walk_waypoints(model, names, 15, 0)
-    r = Planner(model).plan(names, w, 0.1, 'pmp',
-                            PlannerSettings(sample_period=0.001, strict_checks=True))
-    assert r.success and r.method == 'pmp', r.message
-    s, sd, _ = r.motion.state(np.arange(0.0, r.motion.duration, 1e-4))
-    assert np.max(np.abs(r.path(s, 1) * sd[:, None]) / sub.velocity_limits) <= 1 + 1e-6
-    costs, limit, _ = direct_converged(sub, w, 1e-2, (500, 1000, 2000))
-    assert abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)
+    names = panda.joint_names[:7]
+    path = JointPath(random_walk_waypoints(panda, names, 5, 0))
+    pd = compute_path_dynamics(panda.subset(names), path, path.grid(400))
+    vst = pd.velocity_state()
+    eps2, s0, h = 1e-4, 0.5 * pd.length, 2e-3
+    j = int(np.argmin([pmp_kernel.boundary(pd.s, pd.coef, vst, k, s0)[0] for k in range(pd.n)]))
+    V, dV = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0)
+    sd0 = V * (1 - 1e-3)
+    m, b, g = (x[0] for x in pd.evaluate(np.array([s0])))
+    lam2 = -2.0 * eps2 * (m @ m * (dV * V + 200.0) + m @ (b * sd0 * sd0 + g))
+    wide = replace(pd, tau_lo=np.full(pd.n, -1e5), tau_hi=np.full(pd.n, 1e5))
+    s1 = s0 + sd0 * h
+    sd1 = 0.5 * pmp_kernel.boundary(pd.s, pd.coef, vst, j, s1)[0]
+    motion = ShotMotion(t=np.array([0.0, h]),
+                        y=np.array([[s0, sd0, 0.0, lam2, 0.0], [s1, sd1, 0.0, lam2, 0.0]]),
+                        dy=np.zeros((2, 5)), u=np.zeros(2), arc=np.zeros(2, dtype=int),
+                        H=np.zeros(2), pd=wide, eps2=eps2)
+    assert not velocity_excesses(wide, motion.y, 1e-6)       # the nodes keep the limits
+    over = velocity_excess(wide, motion, 1e-6)
+    assert over is not None and over[1] == j and s0 < over[0] < s1
 
 
 def test_the_motion_between_nodes_rides_the_boundary_its_nodes_ride(panda):

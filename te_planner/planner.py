@@ -811,12 +811,16 @@ class Planner:
                                              'converged')) from None
         except pmp.PmpFailure as exc:
             diag['seed_time'] = problem.seed_time
-            motion = self._direct(pd, eps, deadline, settings)
-            # the direct answer is the finest seed there is: one more multiple shooting from it
+            # the direct solution on the whole grid is the finest seed there is: one more
+            # multiple shooting from it (with the limits held at its grid points only: the
+            # direct answer's, held between them too, rides a bending velocity boundary with
+            # its nodes below it, a worse seed); the direct answer if that fails too
             try:
-                sol = pmp.ladder.from_direct(problem, motion)
-            except (pmp.PmpFailure, pmp.PlanningTimeout) as last:
-                notes.append(f'pmp failed ({exc}; from the direct answer: {last}); answered '
+                seed = solve_direct(pd, eps, deadline)
+                sol = pmp.ladder.from_direct(problem, seed)
+            except (DirectFailure, pmp.PmpFailure, pmp.PlanningTimeout) as last:
+                motion = self._direct(pd, eps, deadline, settings)
+                notes.append(f'pmp failed ({exc}; from the direct solution: {last}); answered '
                              'by direct')
                 _direct_diagnostics(diag, motion)
                 return motion, 'direct'

@@ -144,6 +144,17 @@ def test_singular_point_on_a_real_arm(request, robot, eps2):
     assert abs(pd.evaluate(np.array([s]))[0][0, j]) < 1e-9          # m_j(s) = 0 there
     sd = np.interp(s, r.motion.y[:, 0], r.motion.y[:, 1])
     assert abs(sd / np.sqrt(x) - 1) < 1e-3
+    # the motion through the point (the bridge between the two pieces and next to it),
+    # sampled every 10 us: its accelerations are the derivative of its velocities (the
+    # motion between the bridge's nodes was the interior law integrated from them, and
+    # drifted off the singular slope: 1.5 % of the largest acceleration)
+    t_star = np.interp(s, r.motion.y[:, 0], r.motion.t)
+    t = t_star + np.arange(-2000, 2001) * 1e-5
+    s_t, sd_t, u_t = r.motion.state(t)
+    qd = r.path(s_t, 1) * sd_t[:, None]
+    qdd = r.path(s_t, 2) * (sd_t ** 2)[:, None] + r.path(s_t, 1) * u_t[:, None]
+    err = np.max(np.abs(np.gradient(qd, t, axis=0) - qdd)[1:-1]) / np.max(np.abs(qdd))
+    assert err < 1e-3, err
     sub = model.subset(names)
     costs, limit, _ = direct_converged(sub, w, eps2, FINE_GRIDS)
     assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)

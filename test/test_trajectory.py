@@ -86,10 +86,16 @@ def test_published_samples_are_the_reported_motion(panda_node, ur5_node, robot, 
             scale = np.max(np.abs(qdd))
             f = np.sum(tau ** 2, axis=1)
             J = t[-1] + eps2 * np.trapezoid(f, t)
+            # no sample's acceleration outside the mean derivatives of the velocity over the
+            # two sample intervals next to it (a sample that is not the motion's)
+            assert np.max(_interval_hull_error(t, qd, qdd)) < 0.05 * scale
             if r.method == 'pmp':
-                # a continuous control: the central difference of qd is qdd
+                # a continuous control: the central difference of qd is qdd, where it changes
+                # slowly on the scale of the samples. At 1e-5 the optimum goes from one
+                # velocity boundary to the next within a few ms (the Panda's 20-waypoint
+                # walk: 11 % at 1 ms samples, 2 % at 0.1 ms, 0.2 % at 10 us)
                 central = np.max(np.abs(np.gradient(qd, t, axis=0) - qdd)) / scale
-                assert central < 0.05, (eps2, central)
+                assert central < 0.05 or eps2 < 1e-4, (eps2, central)
                 assert abs(J / r.cost - 1) < 2e-5, (eps2, J, r.cost)
                 assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 1e-6
                 assert np.max(np.abs(qd) / sub.velocity_limits) <= 1 + 1e-6
@@ -98,9 +104,9 @@ def test_published_samples_are_the_reported_motion(panda_node, ur5_node, robot, 
                     assert abs(J / limit - 1) < 2e-5, (eps2, J, costs, limit)
             else:
                 # direct's motion has a constant sdd per grid interval: its acceleration jumps
-                # between samples; its limits are checked inside its intervals too (within
-                # 1e-4; without the checks up to 0.5 % was measured here between grid points)
-                assert np.max(_interval_hull_error(t, qd, qdd)) < 0.05 * scale
+                # between samples (the hull check above); its limits are checked inside its
+                # intervals too (within 1e-4; without the checks up to 0.5 % was measured
+                # here between grid points)
                 quadrature = 3.0 * eps2 * _trapezoid_error(f, t) / r.cost
                 assert abs(J / r.cost - 1) < 2e-5 + quadrature, (eps2, J, r.cost, quadrature)
                 assert np.max(np.abs(tau) / sub.torque_limits) <= 1 + 2e-4

@@ -14,7 +14,7 @@ import numpy as np
 from . import kernel as K
 
 ARC_NAMES = {K.INTERIOR: 'interior', K.UPPER: 'upper', K.LOWER: 'lower',
-             K.VELOCITY: 'velocity'}
+             K.VELOCITY: 'velocity', K.BRIDGE: 'singular slope'}
 
 
 class PmpFailure(RuntimeError):
@@ -33,7 +33,8 @@ class ShotMotion:
     t: (K,) times [s]; y: (K, 5) states (s, sd, lam1, lam2, E); dy: (K, 5) their
     time derivatives; u, arc, H: (K,). pd and eps2 are the path dynamics and eps^2
     the shot used (for the control law between nodes); bjoint: (K,) the velocity
-    boundary joint ridden at each node (-1: none), or None.
+    boundary joint ridden at each node (-1: none; kernel.ON_BRIDGE: on a singular slope),
+    or None.
     """
 
     t: np.ndarray
@@ -230,7 +231,7 @@ def shot_motion(pd, eps2, t, y, dy, u, arc, H, bjoint=None):
         y[-1, 0] += 0.5 * y[-1, 1] * dt
         y[-1, 2:] += dy[-1, 2:] * dt
     y[-1, 1] = 0.0
-    if bjoint is not None and not np.any(bjoint >= 0):
+    if bjoint is not None and np.all(bjoint == -1):
         bjoint = None
     motion = ShotMotion(t=t, y=y, dy=dy, u=u, arc=arc, H=H, pd=pd, eps2=eps2, bjoint=bjoint)
     _rest_where_it_stops(motion)
@@ -290,7 +291,8 @@ def join(parts):
         y = y.copy()
         y[:, 4] += E0
         for k, x in enumerate((t + t0, y, dy, u, arc, H,
-                               np.where(arc == K.VELOCITY, joint, -1))):
+                               np.where(arc == K.VELOCITY, joint,
+                                        np.where(arc == K.BRIDGE, K.ON_BRIDGE, -1)))):
             out[k].append(x)
         t0, E0 = out[0][-1][-1], out[1][-1][-1, 4]
     return tuple(np.concatenate(x) for x in out)
@@ -361,15 +363,34 @@ def velocity_excesses(pd, y, tol):
 def seed_arcs(pd, guess, margin=1e-3):
     """
     Velocity boundary arcs of a grid motion: [(s_first, s_last, joint)], one per run of
-    grid nodes within ``margin`` of a limit and on the same joint's.
+    grid nodes within ``margin`` of a limit and on the same joint's. A run's nodes below
+    the margin count as on it where the motion between every two of them comes within
+    the margin (at eighths of the intervals, x linear in s): a motion that keeps the limits
+    between its nodes (direct's exact_limits) rides a bending boundary with its nodes
+    below it.
     """
     if pd.v_max is None or not hasattr(guess, 'x'):
         return []
+    v = pd.velocity_state()[None, :pd.n]
     dq = np.abs(pd_dq(pd, guess.s))
     with np.errstate(divide='ignore'):
-        ratio = np.sqrt(guess.x)[:, None] * dq / pd.velocity_state()[None, :pd.n]
+        ratio = np.sqrt(guess.x)[:, None] * dq / v
     joint = np.argmax(ratio, axis=1)
     riding = np.max(ratio, axis=1) >= 1.0 - margin
+    # the largest ratio inside each interval, and its joint
+    theta = np.arange(1, 8) / 8.0
+    s_in = guess.s[:-1, None] + np.diff(guess.s)[:, None] * theta
+    x_in = guess.x[:-1, None] + np.diff(guess.x)[:, None] * theta
+    with np.errstate(divide='ignore'):
+        inside = np.max(np.sqrt(x_in)[:, :, None] * np.abs(pd_dq(pd, s_in.ravel())).reshape(
+            s_in.shape + (pd.n,)) / v[None], axis=1)
+    touch = np.max(inside, axis=1) >= 1.0 - margin
+    touch_joint = np.argmax(inside, axis=1)
+    on = np.flatnonzero(riding)
+    for a, b in zip(on[:-1], on[1:]):
+        if b > a + 1 and joint[a] == joint[b] and np.all(touch[a:b]) and \
+                np.all(touch_joint[a:b] == joint[a]):
+            riding[a + 1:b], joint[a + 1:b] = True, joint[a]
     arcs = []
     for k in np.flatnonzero(riding):
         if arcs and arcs[-1][3] == k - 1 and arcs[-1][2] == joint[k]:

@@ -48,6 +48,8 @@ CROSS_TOL = 1e-6   # the same for a step that ends past its target or at rest
 DENSE_SUB = 4      # sub-steps of a node interval when a sample is integrated inside it
 
 VELOCITY = 2       # arc code: on a velocity boundary
+BRIDGE = 3         # arc code: on the singular slope through a singular point (sdd constant)
+ON_BRIDGE = -2     # the bjoint (see dense) of a node that starts an interval on it
 RIDE_SLACK = 1e-6  # a forced ride may pass a torque limit by this (relative to its sdd)
 
 # vst[n + 1], the mode of a shot, a sum of flags: DETECT stops it where it crosses a
@@ -515,7 +517,8 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
     steps of a DENSE_SUB-th of the node interval, or an NSUB-th where the law switches
     inside it (the law differs at its two nodes). Where two nodes share a time (a junction of shot
     pieces) the later one is used. A time at or after the last node gives that node. An
-    interval with the same ridden boundary at both nodes is on it throughout (mode FORCE).
+    interval with the same ridden boundary at both nodes is on it throughout (mode FORCE);
+    one whose first node's bjoint is ON_BRIDGE is on a singular slope (constant sdd).
     """
     n = tau_lo.shape[0]
     vst = vst.copy()
@@ -540,6 +543,15 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
             node += 1
         last = t >= t_nodes[K - 1]
         base = K - 1 if last else node
+        if not last and bjoint[node] == ON_BRIDGE:
+            # the singular slope: sdd constant, the one between the interval's two nodes
+            span = t - t_nodes[node]
+            width = t_nodes[node + 1] - t_nodes[node]
+            u = (y_nodes[node + 1, 1] - y_nodes[node, 1]) / width if width > 0.0 else 0.0
+            s_out[i] = y_nodes[node, 0] + span * (y_nodes[node, 1] + 0.5 * u * span)
+            sd_out[i] = max(y_nodes[node, 1] + u * span, 0.0)
+            u_out[i] = u
+            continue
         vst[n] = bjoint[base]
         # an interval that is on one ridden boundary at both its nodes rides it throughout,
         # as the shot did (FORCE: also where the boundary's control is at a torque limit,

@@ -111,7 +111,7 @@ def from_direct(problem, motion):
     fails too.
     """
     problem.use_seed(motion, 'direct')
-    return solve(problem, (Rung('multiple shooting from the direct answer',
+    return solve(problem, (Rung('multiple shooting from the direct solution',
                                 lambda p: _from_seed(p, *p.seed('direct')),
                                 lambda p: True),))
 

@@ -59,6 +59,8 @@ _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's s
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
 MAX_GROWTH = 2.0          # e-folds of growth() a segment may span (a factor of 7.4)
 DROP_ROOM = 0.25          # see _newton
+END_GRADING = (0.5, 0.25, 0.125)   # junctions at these fractions of the last segment's
+                                   # length from a piece's end at a singular point
 CORNER_POINTS = 16        # points at which a corner's interior motion is compared with the
 CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
@@ -453,7 +455,7 @@ def lam2_of_control(pd, eps2, s, sd, u):
     return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
 
 
-def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None):
+def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None, singular=(False, False)):
     """
     Junctions [(s, kind, joint)] at equal fractions of the seed's time between s_a and s_b
     (default: the whole path): an entry and an exit for each velocity arc of the seed,
@@ -461,7 +463,7 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None):
     of an arc's ends); the last one fixed (the meeting).
 
     limit_exits: {(joint, s_last): kind}, the arcs whose exit is onto a torque limit
-    (EXIT_HI, EXIT_LO).
+    (EXIT_HI, EXIT_LO). singular: whether s_a, s_b are next to singular points.
     """
     g = seed.guess
     s_b = pd.length if s_b is None else s_b
@@ -478,6 +480,16 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None):
                 nodes.append((s, BOUNDARY, seed.arc_at(s)))
             continue
         nodes.append((s, FIXED, -1))
+    nodes = sorted(nodes)
+    # next to a piece's end at a singular point (singular_points) the costates are as
+    # sensitive as its arrival is to lam2 there, a near jump between the torque limits
+    # close to the time optimum: junctions at halving distances to that end
+    if singular[1] and nodes and (nodes[-1][1] == FIXED or nodes[-1][1] in EXITS):
+        last = nodes[-1][0]
+        nodes += [(s_b - (s_b - last) * f, FIXED, -1) for f in END_GRADING]
+    if singular[0] and nodes and nodes[0][1] in (FIXED, ENTRY):
+        first = nodes[0][0]
+        nodes += [(s_a + (first - s_a) * f, FIXED, -1) for f in END_GRADING]
     return _with_meeting(s_b, sorted(nodes))
 
 
@@ -875,7 +887,7 @@ def _bridge(pd, eps2, point, s_a, s_b):
     y = np.column_stack([s, sd, lam1, lam2, E])
     u = np.full(len(s), u_star)
     dy = np.column_stack([sd, u, np.zeros(len(s)), np.zeros(len(s)), tt])
-    return t, y, dy, u, np.full(len(s), K.INTERIOR), np.zeros(len(s)), -1
+    return t, y, dy, u, np.full(len(s), K.BRIDGE), np.zeros(len(s)), -1
 
 
 def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, start, end):
@@ -1003,7 +1015,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     rpd = pd.reversed()
     T = guess.duration
     s_a, s_b = _span(pd, start, end)
-    nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits)
+    nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, (start is not None, end is not None))
     refined = 0
     while True:
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
@@ -1014,7 +1026,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
             # a dip of the seed between two arcs of one joint that the optimum rides through
             arcs = _ridden_through(arcs, [prob.nodes[i - 1] for i in through])
             seed = _Seed(guess, arcs)
-            nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits)
+            nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, (start is not None, end is not None))
             continue
         ok = prob.reached(prob.shoot(prob.arrays(Z)))
         if np.all(ok):

@@ -209,9 +209,9 @@ def test_a_velocity_limit_passed_between_nodes_is_found(panda):
     The check of a shooting answer's velocity limits looks between its nodes too: on the
     Kinova arm's 15-waypoint walk at eps^2 = 1e-2 a short interior arc between two
     velocity arcs grazed joint 1's limit by 3.2e-5 between two nodes that both kept it.
-    Here two nodes below joint j's boundary, the interior control between them 200
-    rad/s^2 above the boundary's: the motion between them passes the limit, and the check
-    says where.
+    Here two nodes below joint j's boundary, the control 200 rad/s^2 above the boundary's
+    at the first and as far below it at the second: the motion between them passes the
+    limit, and the check says where.
     """
     names = panda.joint_names[:7]
     path = JointPath(random_walk_waypoints(panda, names, 5, 0))
@@ -224,12 +224,13 @@ def test_a_velocity_limit_passed_between_nodes_is_found(panda):
     m, b, g = (x[0] for x in pd.evaluate(np.array([s0])))
     lam2 = -2.0 * eps2 * (m @ m * (dV * V + 200.0) + m @ (b * sd0 * sd0 + g))
     wide = replace(pd, tau_lo=np.full(pd.n, -1e5), tau_hi=np.full(pd.n, 1e5))
+    # the second node below the boundary too, decelerating as fast (past the peak)
     s1 = s0 + sd0 * h
-    sd1 = 0.5 * pmp_kernel.boundary(pd.s, pd.coef, vst, j, s1)[0]
+    V1, dV1 = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s1)
     motion = ShotMotion(t=np.array([0.0, h]),
-                        y=np.array([[s0, sd0, 0.0, lam2, 0.0], [s1, sd1, 0.0, lam2, 0.0]]),
-                        dy=np.zeros((2, 5)), u=np.zeros(2), arc=np.zeros(2, dtype=int),
-                        H=np.zeros(2), pd=wide, eps2=eps2)
+                        y=np.array([[s0, sd0, 0.0, lam2, 0.0], [s1, 0.999 * V1, 0.0, lam2, 0.0]]),
+                        dy=np.zeros((2, 5)), u=np.array([dV * V + 200.0, dV1 * V1 - 200.0]),
+                        arc=np.zeros(2, dtype=int), H=np.zeros(2), pd=wide, eps2=eps2)
     assert not velocity_excesses(wide, motion.y, 1e-6)       # the nodes keep the limits
     over = velocity_excess(wide, motion, 1e-6)
     assert over is not None and over[1] == j and s0 < over[0] < s1

@@ -320,24 +320,60 @@ def pd_dq(pd, s):
 def velocity_excess(pd, motion, tol):
     """(s, joint) where the motion breaks a velocity limit most, at its nodes or between
     them (between_nodes), if by more than tol; None if it keeps every limit."""
-    over = velocity_excesses(pd, between_nodes(motion), tol)
+    if pd.v_max is None:
+        return None
+    over = velocity_excesses(pd, between_nodes(motion, pd), tol)
     return over[0] if over else None
 
 
 # points per interval between nodes at which the velocity limits are checked: a motion on
 # an interior or torque-bound arc can graze a limit between two nodes (by 3e-5 of it, on the
-# Kinova arm, where both nodes kept it)
+# Kinova arm, where both nodes kept it); only in the intervals where a cubic through the
+# nodes' joint velocities and accelerations comes within NEAR of a limit
 BETWEEN = 4
+NEAR = 1e-3
 
 
-def between_nodes(motion, per=BETWEEN):
-    """(s, sd) (K, 2) of the motion at its nodes and ``per`` points evenly inside each
-    interval between them, in time order (the motion between nodes: ShotMotion.state)."""
-    t = motion.t
-    f = np.arange(per + 1) / (per + 1)
-    ts = np.append((t[:-1, None] + f[None, :] * np.diff(t)[:, None]).ravel(), t[-1])
-    s, sd, _ = motion.state(ts)
-    return np.column_stack([s, sd])
+def between_nodes(motion, pd, per=BETWEEN):
+    """
+    (s, sd) (K', 2) of the motion at its nodes and, in the intervals between them that may
+    come near a velocity limit of pd's, at ``per`` points evenly inside (the motion between
+    nodes: ShotMotion.state), in time order.
+    """
+    t, y = motion.t, motion.y
+    near = _near_limits(pd, motion)
+    f = np.arange(1, per + 1) / (per + 1)
+    k = np.flatnonzero(near)
+    inside = (t[k, None] + f[None, :] * (t[k + 1] - t[k])[:, None]).ravel()
+    s_in, sd_in, _ = motion.state(inside) if inside.size else (inside, inside, inside)
+    ts = np.concatenate([t, inside])
+    order = np.argsort(ts, kind='stable')
+    return np.column_stack([np.concatenate([y[:, 0], s_in]),
+                            np.concatenate([y[:, 1], sd_in])])[order]
+
+
+def _near_limits(pd, motion, points=8):
+    """Which intervals between the motion's nodes a cubic (Hermite) through the nodes'
+    joint velocities q'(s) sd and accelerations q''(s) sd^2 + q'(s) u brings within NEAR
+    of a velocity limit of pd's (at ``points`` points inside)."""
+    if pd.v_max is None:
+        return np.zeros(len(motion.t) - 1, dtype=bool)
+    s, sd, u = motion.y[:, 0], motion.y[:, 1], motion.u
+    k = pd.interval(s)
+    d = (s - pd.s[k])[:, None]
+    n = pd.n
+    dq = pd_dq(pd, s)
+    c = pd.coef[k][:, :, 4 * n:5 * n]
+    ddq = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
+    v = dq * sd[:, None] / pd.v_max
+    a = (ddq * (sd * sd)[:, None] + dq * u[:, None]) / pd.v_max
+    h = np.diff(motion.t)[:, None, None]
+    x = (np.arange(1, points + 1) / (points + 1))[None, :, None]
+    h00, h10 = 2 * x ** 3 - 3 * x ** 2 + 1, x ** 3 - 2 * x ** 2 + x
+    h01, h11 = -2 * x ** 3 + 3 * x ** 2, x ** 3 - x ** 2
+    cubic = (h00 * v[:-1, None] + h10 * h * a[:-1, None] + h01 * v[1:, None] +
+             h11 * h * a[1:, None])
+    return (np.max(np.abs(cubic), axis=(1, 2)) >= 1.0 - NEAR) & (np.diff(motion.t) > 0.0)
 
 
 def velocity_excesses(pd, y, tol):

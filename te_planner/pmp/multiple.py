@@ -926,7 +926,8 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
             tried.append(f'{len(exits)} exits onto torque limits')
             continue
         *nodes, bjoint = join(parts)
-        over = velocity_excesses(pd, between_nodes(ShotMotion(*nodes, pd, eps2, bjoint)), tol)
+        over = velocity_excesses(pd, between_nodes(ShotMotion(*nodes, pd, eps2, bjoint), pd),
+                                 tol)
         if not over:
             return prob, Z, out, merit, warm, parts, hmax
         # the optimum rides limits the seed did not: add those arcs and solve again

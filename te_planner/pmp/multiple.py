@@ -612,8 +612,8 @@ def _corners(prob, Z, short):
     Brent's method on s_x between the junction before the exit and half way from the entry
     to the junction after it, for a zero of the largest sd / V_next - 1 of the motion from
     s_x (CORNER_POINTS points up to that junction, the largest at the vertex of a parabola
-    through the largest point and its neighbours); the entry at that vertex. A corner without a sign
-    change is left as the seed has it. Returns the exits (junction indices) of the
+    through the largest point and its neighbours); the entry at that vertex. A corner
+    without a sign change is left as the seed has it. Returns the exits (junction indices) of the
     corners between two arcs of the same joint whose motion from the latest exit stays
     below the boundary: there the optimum rides on through the seed's dip.
     """
@@ -992,9 +992,11 @@ def _ridden_through(arcs, exits):
     exits joined to the next arc of the same joint."""
     out = list(arcs)
     for s_x, _, j in exits:
-        k = next(k for k, (_, b, jk) in enumerate(out) if b == s_x and jk == j)
-        n = next(n for n in range(k + 1, len(out)) if out[n][2] == j)
-        out[k:n + 1] = [(out[k][0], out[n][1], j)] + out[k + 1:n]
+        k = next((k for k, (_, b, jk) in enumerate(out) if b == s_x and jk == j), None)
+        n = None if k is None else next((n for n in range(k + 1, len(out))
+                                         if out[n][2] == j), None)
+        if n is not None:
+            out[k:n + 1] = [(out[k][0], out[n][1], j)] + out[k + 1:n]
     return _merged(out)
 
 
@@ -1016,18 +1018,19 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     rpd = pd.reversed()
     T = guess.duration
     s_a, s_b = _span(pd, start, end)
-    nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, (start is not None, end is not None))
+    singular = (start is not None, end is not None)
+    nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, singular)
     refined = 0
     while True:
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)
         Z, zscale, rscale = _initial(prob, seed)
         through = _corners(prob, Z, 2.0 * float(np.max(np.diff(guess.s))))
-        if through:
+        joined = _ridden_through(arcs, [prob.nodes[i - 1] for i in through])
+        if joined != arcs:
             # a dip of the seed between two arcs of one joint that the optimum rides through
-            arcs = _ridden_through(arcs, [prob.nodes[i - 1] for i in through])
-            seed = _Seed(guess, arcs)
-            nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, (start is not None, end is not None))
+            arcs, seed = joined, _Seed(guess, joined)
+            nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, singular)
             continue
         ok = prob.reached(prob.shoot(prob.arrays(Z)))
         if np.all(ok):

@@ -789,7 +789,8 @@ class Planner:
         The PMP ladder (te_planner.pmp.ladder: single shooting, multiple shooting from a
         coarse direct seed with its velocity arcs and singular points, the same from a finer
         seed, velocity arcs phase by phase, continuation). When every rung fails, multiple
-        shooting from the direct answer, and the direct answer if that fails too. warm: a
+        shooting from a direct solution on the whole grid, and the direct answer if that
+        fails too. warm: a
         dict whose 'state' is the last pmp solution on this path (kept there for the next
         call, to start from) and whose 'seed' (eps, direct solution on the seed grid) seeds
         multiple shooting at that eps.

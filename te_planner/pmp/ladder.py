@@ -107,8 +107,8 @@ def _finer(p):
 def from_direct(problem, motion):
     """
     Multiple shooting from ``motion``, a direct solution on the whole grid of problem.pd
-    (the direct answer, where every rung failed), with the shared check; PmpFailure if it
-    fails too.
+    (where every rung failed; the planner's has the limits at the grid points only), with
+    the shared check; PmpFailure if it fails too.
     """
     problem.use_seed(motion, 'direct')
     return solve(problem, (Rung('multiple shooting from the direct solution',

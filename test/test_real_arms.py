@@ -204,6 +204,37 @@ def test_an_entry_that_moves_past_a_junction():
     assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-6
 
 
+def _two_nodes(panda, sd, u, h, ride):
+    """
+    A motion of two nodes h apart at eps^2 = 1e-4 on a 5-waypoint Panda walk, starting in
+    the middle of the path on the lowest velocity boundary there (joint j): sd(V, V1) and
+    u(V, dV, V1, dV1) give the nodes' speeds and controls from the boundary at the two
+    nodes, both nodes' lam2 the one whose interior control is the first node's; torque
+    limits wide; both nodes on joint j's boundary arc if ride, on an interior arc if not.
+    Returns (motion, j, s0, s1).
+    """
+    names = panda.joint_names[:7]
+    path = JointPath(random_walk_waypoints(panda, names, 5, 0))
+    pd = compute_path_dynamics(panda.subset(names), path, path.grid(400))
+    vst = pd.velocity_state()
+    eps2, s0 = 1e-4, 0.5 * pd.length
+    j = int(np.argmin([pmp_kernel.boundary(pd.s, pd.coef, vst, k, s0)[0] for k in range(pd.n)]))
+    V, dV = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0)
+    sd0 = sd(V, V)[0]
+    s1 = s0 + sd0 * h
+    V1, dV1 = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s1)
+    (sd0, sd1), (u0, u1) = sd(V, V1), u(V, dV, V1, dV1)
+    lam2 = multiple.lam2_of_control(pd, eps2, s0, sd0, u0)
+    wide = replace(pd, tau_lo=np.full(pd.n, -1e5), tau_hi=np.full(pd.n, 1e5))
+    motion = ShotMotion(t=np.array([0.0, h]),
+                        y=np.array([[s0, sd0, 0.0, lam2, 0.0], [s1, sd1, 0.0, lam2, 0.0]]),
+                        dy=np.zeros((2, 5)), u=np.array([u0, u1]),
+                        arc=np.full(2, pmp_kernel.VELOCITY if ride else pmp_kernel.INTERIOR),
+                        H=np.zeros(2), pd=wide, eps2=eps2,
+                        bjoint=np.array([j, j]) if ride else None)
+    return motion, j, s0, s1
+
+
 def test_a_velocity_limit_passed_between_nodes_is_found(panda):
     """
     The check of a shooting answer's velocity limits looks between its nodes too: on the
@@ -213,26 +244,11 @@ def test_a_velocity_limit_passed_between_nodes_is_found(panda):
     at the first and as far below it at the second: the motion between them passes the
     limit, and the check says where.
     """
-    names = panda.joint_names[:7]
-    path = JointPath(random_walk_waypoints(panda, names, 5, 0))
-    pd = compute_path_dynamics(panda.subset(names), path, path.grid(400))
-    vst = pd.velocity_state()
-    eps2, s0, h = 1e-4, 0.5 * pd.length, 2e-3
-    j = int(np.argmin([pmp_kernel.boundary(pd.s, pd.coef, vst, k, s0)[0] for k in range(pd.n)]))
-    V, dV = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0)
-    sd0 = V * (1 - 1e-3)
-    m, b, g = (x[0] for x in pd.evaluate(np.array([s0])))
-    lam2 = -2.0 * eps2 * (m @ m * (dV * V + 200.0) + m @ (b * sd0 * sd0 + g))
-    wide = replace(pd, tau_lo=np.full(pd.n, -1e5), tau_hi=np.full(pd.n, 1e5))
-    # the second node below the boundary too, decelerating as fast (past the peak)
-    s1 = s0 + sd0 * h
-    V1, dV1 = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s1)
-    motion = ShotMotion(t=np.array([0.0, h]),
-                        y=np.array([[s0, sd0, 0.0, lam2, 0.0], [s1, 0.999 * V1, 0.0, lam2, 0.0]]),
-                        dy=np.zeros((2, 5)), u=np.array([dV * V + 200.0, dV1 * V1 - 200.0]),
-                        arc=np.zeros(2, dtype=int), H=np.zeros(2), pd=wide, eps2=eps2)
-    assert not velocity_excesses(wide, motion.y, 1e-6)       # the nodes keep the limits
-    over = velocity_excess(wide, motion, 1e-6)
+    motion, j, s0, s1 = _two_nodes(panda, lambda V, V1: (V * (1 - 1e-3), 0.999 * V1),
+                                   lambda V, dV, V1, dV1: (dV * V + 200.0, dV1 * V1 - 200.0),
+                                   2e-3, ride=False)
+    assert not velocity_excesses(motion.pd, motion.y, 1e-6)       # the nodes keep the limits
+    over = velocity_excess(motion.pd, motion, 1e-6)
     assert over is not None and over[1] == j and s0 < over[0] < s1
 
 
@@ -247,24 +263,12 @@ def test_the_motion_between_nodes_rides_the_boundary_its_nodes_ride(panda):
     from its lower torque limit (the 20-waypoint walk at eps^2 = 1e-5, from a fine seed).
     Here the interior control is 50 rad/s^2 below the boundary's.
     """
-    names = panda.joint_names[:7]
-    path = JointPath(random_walk_waypoints(panda, names, 5, 0))
-    pd = compute_path_dynamics(panda.subset(names), path, path.grid(400))
-    vst = pd.velocity_state()
-    eps2 = 1e-4
-    s0, h = 0.5 * pd.length, 1e-3
-    j = int(np.argmin([pmp_kernel.boundary(pd.s, pd.coef, vst, k, s0)[0] for k in range(pd.n)]))
-    V, dV = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0)
-    m, b, g = (x[0] for x in pd.evaluate(np.array([s0])))
-    lam2 = -2.0 * eps2 * (m @ m * (dV * V - 50.0) + m @ (b * V * V + g))
-    wide = replace(pd, tau_lo=np.full(pd.n, -1e5), tau_hi=np.full(pd.n, 1e5))
-    V1, _ = pmp_kernel.boundary(pd.s, pd.coef, vst, j, s0 + V * h)
-    motion = ShotMotion(t=np.array([0.0, h]),
-                        y=np.array([[s0, V, 0.0, lam2, 0.0], [s0 + V * h, V1, 0.0, lam2, 0.0]]),
-                        dy=np.zeros((2, 5)), u=np.zeros(2), arc=np.full(2, pmp_kernel.VELOCITY),
-                        H=np.zeros(2), pd=wide, eps2=eps2, bjoint=np.array([j, j]))
-    s, sd, _ = motion.state(h * np.array([0.25, 0.5, 0.75]))
-    on = [pmp_kernel.boundary(pd.s, pd.coef, vst, j, x)[0] for x in s]
+    motion, j, _, _ = _two_nodes(panda, lambda V, V1: (V, V1),
+                                 lambda V, dV, V1, dV1: (dV * V - 50.0, 0.0), 1e-3,
+                                 ride=True)
+    pd = motion.pd
+    s, sd, _ = motion.state(1e-3 * np.array([0.25, 0.5, 0.75]))
+    on = [pmp_kernel.boundary(pd.s, pd.coef, pd.velocity_state(), j, x)[0] for x in s]
     np.testing.assert_allclose(sd, on, rtol=1e-9)
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..sampling import EIGHTHS
 from . import kernel as K
 
 ARC_NAMES = {K.INTERIOR: 'interior', K.UPPER: 'upper', K.LOWER: 'lower',
@@ -309,11 +310,12 @@ def boundary(pd, joint, s):
     return K.boundary(pd.s, pd.coef, pd.velocity_state(), int(joint), float(s))
 
 
-def pd_dq(pd, s):
-    """q'(s) (K, n) from the path-dynamics splines (exact: q' is quadratic per segment)."""
+def pd_dq(pd, s, order=1):
+    """q'(s) (order 1) or q''(s) (order 2), (K, n), from the path-dynamics splines (exact:
+    q' is quadratic per segment)."""
     k = pd.interval(s)
     d = (s - pd.s[k])[:, None]
-    c = pd.coef[k][:, :, 3 * pd.n:4 * pd.n]
+    c = pd.coef[k][:, :, (2 + order) * pd.n:(3 + order) * pd.n]
     return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
 
 
@@ -359,12 +361,7 @@ def _near_limits(pd, motion, points=8):
     if pd.v_max is None:
         return np.zeros(len(motion.t) - 1, dtype=bool)
     s, sd, u = motion.y[:, 0], motion.y[:, 1], motion.u
-    k = pd.interval(s)
-    d = (s - pd.s[k])[:, None]
-    n = pd.n
-    dq = pd_dq(pd, s)
-    c = pd.coef[k][:, :, 4 * n:5 * n]
-    ddq = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
+    dq, ddq = pd_dq(pd, s), pd_dq(pd, s, 2)
     v = dq * sd[:, None] / pd.v_max
     a = (ddq * (sd * sd)[:, None] + dq * u[:, None]) / pd.v_max
     h = np.diff(motion.t)[:, None, None]
@@ -414,9 +411,8 @@ def seed_arcs(pd, guess, margin=1e-3):
     joint = np.argmax(ratio, axis=1)
     riding = np.max(ratio, axis=1) >= 1.0 - margin
     # the largest ratio inside each interval, and its joint
-    theta = np.arange(1, 8) / 8.0
-    s_in = guess.s[:-1, None] + np.diff(guess.s)[:, None] * theta
-    x_in = guess.x[:-1, None] + np.diff(guess.x)[:, None] * theta
+    s_in = guess.s[:-1, None] + np.diff(guess.s)[:, None] * EIGHTHS
+    x_in = guess.x[:-1, None] + np.diff(guess.x)[:, None] * EIGHTHS
     with np.errstate(divide='ignore'):
         inside = np.max(np.sqrt(x_in)[:, :, None] * np.abs(pd_dq(pd, s_in.ravel())).reshape(
             s_in.shape + (pd.n,)) / v[None], axis=1)

@@ -71,6 +71,7 @@ class _Seed:
 
     def __init__(self, guess, arcs):
         self.guess = guess
+        self.h = float(np.max(np.diff(guess.s)))       # its longest interval
         self.fit = CubicSpline(guess.s, guess.x)
         self.arcs = arcs
         self.u_scale = float(np.max(np.abs(guess.a))) + 1e-9
@@ -208,12 +209,15 @@ class _Problem:
                              dV * V - torque_bounds(self.pd, arr[1], V)[kind == EXIT_HI]])
         return np.array([arr[5] - Z[c]])
 
+    def positions(self, Z):
+        """s of the piece's start, of junctions 1..M-1 at Z and of the piece's end."""
+        s_a, s_b = _span(self.pd, self.start, self.end)
+        return np.array([s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b])
+
     def ordered(self, Z):
         """Whether the junctions at Z are in increasing s: an entry or exit moved onto or
         past a neighbour would make a segment run backwards to its target."""
-        s_a, s_b = _span(self.pd, self.start, self.end)
-        pos = [s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b]
-        return bool(np.all(np.diff(pos) > 0.0))
+        return bool(np.all(np.diff(self.positions(Z)) > 0.0))
 
     def room(self, Z, step):
         """
@@ -224,11 +228,10 @@ class _Problem:
         or boundary junction that an entry or exit reaches first, at beta (None, inf if
         none does).
         """
-        s_a, s_b = _span(self.pd, self.start, self.end)
         moving = np.array([False] + [self.nodes[i - 1][1] == ENTRY or
                                      self.nodes[i - 1][1] in EXITS
                                      for i in range(1, self.M - 1)] + [False, False])
-        pos = np.array([s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b])
+        pos = self.positions(Z)
         vel = np.zeros(len(pos))
         vel[1:self.M - 1] = [step[self.cols[i][0]] for i in range(self.M - 2)]
         vel[~moving] = 0.0
@@ -469,7 +472,7 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None, singular=(False
     s_b = pd.length if s_b is None else s_b
     t_a, t_b = np.interp([s_a, s_b], g.s, g.t)
     s_q = list(g.state(t_a + (t_b - t_a) * np.arange(1, n_seg) / n_seg)[0])
-    margin = 0.5 * float(np.max(np.diff(g.s)))
+    margin = 0.5 * seed.h
     nodes = []
     for a, b, j in seed.arcs:
         nodes += [(a, ENTRY, j), (b, (limit_exits or {}).get((j, b), EXIT), j)]
@@ -1025,7 +1028,7 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)
         Z, zscale, rscale = _initial(prob, seed)
-        through = _corners(prob, Z, 2.0 * float(np.max(np.diff(guess.s))))
+        through = _corners(prob, Z, 2.0 * seed.h)
         joined = _ridden_through(arcs, [prob.nodes[i - 1] for i in through])
         if joined != arcs:
             # a dip of the seed between two arcs of one joint that the optimum rides through

@@ -607,10 +607,10 @@ def _corners(prob, Z, short):
     it, in Z: the interior motion from an exit at s_x is fixed by
     s_x (on the boundary, lam2 the exit's, lam1 from H = 0), so the exit is the s_x from
     which that motion touches the next boundary tangentially, the entry where it does.
-    Near the time optimum the two are a few mm of path apart, far below the seed's grid (a
-    seed interval of the Panda's 20-waypoint walk at eps^2 = 1e-5 holds its exit and entry
-    8 and 3 mm from the optimum's, a gap 6 times too wide), and Newton from the seed's
-    gap wanders off.
+    Near the time optimum the two are close, below the seed's resolution (on the Panda's
+    20-waypoint walk at eps^2 = 1e-5, a path 9.0 long, the optimum's gaps are 0.010-0.013
+    and the 150-interval seed's 0.075-0.077, 6-7 times as wide), and Newton from the
+    seed's gap wanders off.
 
     Brent's method on s_x between the junction before the exit and half way from the entry
     to the junction after it, for a zero of the largest sd / V_next - 1 of the motion from

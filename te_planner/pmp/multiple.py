@@ -77,10 +77,12 @@ class _Seed:
         self.u_scale = float(np.max(np.abs(guess.a))) + 1e-9
 
     def sd(self, s):
-        return float(np.sqrt(max(self.fit(s), 1e-12)))
+        sd = np.sqrt(np.maximum(self.fit(s), 1e-12))
+        return float(sd) if np.ndim(s) == 0 else sd
 
     def u(self, s):
-        return float(0.5 * self.fit(s, 1))
+        u = 0.5 * self.fit(s, 1)
+        return float(u) if np.ndim(s) == 0 else u
 
     def arc_at(self, s):
         """The joint of the seed's velocity arc that holds s strictly inside, or -1."""
@@ -122,6 +124,21 @@ class _Problem:
         self.row_junction = np.concatenate([np.full(n, i) for i, (_, n) in
                                             enumerate(self.cols, start=1)] +
                                            [np.full(2, self.M - 1)]).astype(int)
+        # per junction 1..M-2 (the start of segments 1..M-2) for arrays(): kernel kind,
+        # s, joint, the column of a (s_in for an entry or exit, sd for a fixed junction;
+        # none for a boundary one) and of lam2; per junction 1..M-1: s, and the column
+        # of its position where it moves (an entry or exit), else -1
+        kinds = [kind for _, kind, _ in self.nodes[:-1]]
+        first = np.array([c for c, _ in self.cols], dtype=int)
+        on = np.array([kind == BOUNDARY for kind in kinds], dtype=bool)
+        self._kind = np.array([_KIND[kind] for kind in kinds], np.int64)
+        self._s0 = np.array([s for s, _, _ in self.nodes[:-1]], dtype=float)
+        self._joint = np.array([j for _, _, j in self.nodes[:-1]], np.int64)
+        self._a_seg, self._a_col = 1 + np.flatnonzero(~on), first[~on]
+        self._lam2_col = np.where(on, first, first + 1)
+        self._s = np.array([s for s, _, _ in self.nodes], dtype=float)
+        moves = np.array([kind == ENTRY or kind in EXITS for kind in kinds] + [False])
+        self._pos_col = np.where(moves, np.append(first, 0), -1)
 
     def column_junction(self, c):
         """Junction (1..M-2) whose unknown column c is; 0 and M-1 for lam1_0, lam1_T."""
@@ -138,6 +155,13 @@ class _Problem:
             return Z[self.cols[i - 1][0]]
         return s
 
+    def junction_positions(self, Z):
+        """s of junctions 1..M-1 at Z."""
+        pos = self._s.copy()
+        moves = self._pos_col >= 0
+        pos[moves] = Z[self._pos_col[moves]]
+        return pos
+
     def arrays(self, Z):
         """The per-segment arrays of kernel.segments at Z."""
         M = self.M
@@ -149,16 +173,10 @@ class _Problem:
             kind[0], lam1[0], lam2[0] = K.SEG_REST, Z[0], self.lam2_0
         else:
             kind[0], (s0[0], a[0]), lam2[0] = K.SEG_FIXED, self.start, Z[0]
-        for i in range(1, M - 1):
-            s, kd, j = self.nodes[i - 1]
-            c, _ = self.cols[i - 1]
-            kind[i], s0[i], joint[i] = _KIND[kd], s, j
-            if kd == BOUNDARY:
-                lam2[i] = Z[c]
-            else:
-                a[i], lam2[i] = Z[c], Z[c + 1]
-        for i in range(M - 1):
-            target[i] = self.position(i + 1, Z)
+        kind[1:M - 1], s0[1:M - 1], joint[1:M - 1] = self._kind, self._s0, self._joint
+        a[self._a_seg] = Z[self._a_col]
+        lam2[1:M - 1] = Z[self._lam2_col]
+        target[:M - 1] = self.junction_positions(Z)
         L = self.pd.length
         back[M - 1] = True
         if self.end is None:
@@ -212,7 +230,7 @@ class _Problem:
     def positions(self, Z):
         """s of the piece's start, of junctions 1..M-1 at Z and of the piece's end."""
         s_a, s_b = _span(self.pd, self.start, self.end)
-        return np.array([s_a] + [self.position(i, Z) for i in range(1, self.M)] + [s_b])
+        return np.concatenate([[s_a], self.junction_positions(Z), [s_b]])
 
     def ordered(self, Z):
         """Whether the junctions at Z are in increasing s: an entry or exit moved onto or
@@ -453,9 +471,13 @@ def torque_bounds(pd, s, sd):
 
 
 def lam2_of_control(pd, eps2, s, sd, u):
-    """lam2 whose interior control (the unclipped minimiser of H) at (s, sd) is u."""
-    m, b, g = (x[0] for x in pd.evaluate(np.array([float(s)])))
-    return -2.0 * eps2 * (m @ m * u + m @ (b * sd * sd + g))
+    """lam2 whose interior control (the unclipped minimiser of H) at (s, sd) is u; s, sd
+    and u scalars or arrays of one shape."""
+    m, b, g = pd.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))
+    x = np.atleast_1d(np.asarray(sd, dtype=float)) ** 2
+    lam2 = -2.0 * eps2 * (np.sum(m * m, axis=1) * u
+                          + np.sum(m * (b * x[:, None] + g), axis=1))
+    return float(lam2[0]) if np.ndim(s) == 0 else lam2
 
 
 def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None, singular=(False, False)):
@@ -568,23 +590,32 @@ def _initial(prob, seed):
     Z, zscale, rscale = np.zeros(prob.nz), np.ones(prob.nz), np.ones(prob.nz)
     us = seed.u_scale
     ls = lam2_scale(pd, eps2, us)
-    for i, (s, kind, j) in enumerate(prob.nodes[:-1], start=1):
-        c, _ = prob.cols[i - 1]
-        if kind == FIXED:
-            sd = seed.sd(s)
-            Z[c], Z[c + 1] = sd, lam2_of_control(pd, eps2, s, sd, seed.u(s))
-            zscale[c], zscale[c + 1] = sd, ls
-            rscale[c - 1], rscale[c] = sd, ls
-            continue
-        V, dV = K.boundary(pd.s, pd.coef, prob.vst, j, s)
-        lam2 = lam2_of_control(pd, eps2, s, V, dV * V)
-        if kind == BOUNDARY:
-            Z[c] = lam2
-            zscale[c] = rscale[c - 1] = ls
+    s = np.array([n[0] for n in prob.nodes[:-1]])
+    c = np.array([col for col, _ in prob.cols], dtype=int)
+    kind = [n[1] for n in prob.nodes[:-1]]
+    fixed = np.array([k == FIXED for k in kind], dtype=bool)
+    # fixed junctions: the seed's speed, and lam2 of its control
+    if fixed.any():
+        sd, cf = seed.sd(s[fixed]), c[fixed]
+        Z[cf], Z[cf + 1] = sd, lam2_of_control(pd, eps2, s[fixed], sd, seed.u(s[fixed]))
+        zscale[cf], zscale[cf + 1] = sd, ls
+        rscale[cf - 1], rscale[cf] = sd, ls
+    # on a velocity boundary: lam2 of the boundary's control
+    on = np.flatnonzero(~fixed)
+    if on.size:
+        V, dV = np.array([K.boundary(pd.s, pd.coef, prob.vst, prob.nodes[i][2], s[i])
+                          for i in on]).T
+        lam2 = lam2_of_control(pd, eps2, s[on], V, dV * V)
+    for k, i in enumerate(on):
+        ci = c[i]
+        if kind[i] == BOUNDARY:
+            Z[ci] = lam2[k]
+            zscale[ci] = rscale[ci - 1] = ls
         else:
-            Z[c], Z[c + 1] = s, lam2
-            zscale[c], zscale[c + 1] = pd.length / prob.M, ls
-            rscale[c - 1], rscale[c] = {ENTRY: (V, us), EXIT: (ls, ls)}.get(kind, (ls, us))
+            Z[ci], Z[ci + 1] = s[i], lam2[k]
+            zscale[ci], zscale[ci + 1] = pd.length / prob.M, ls
+            rscale[ci - 1], rscale[ci] = {ENTRY: (V[k], us), EXIT: (ls, ls)}.get(kind[i],
+                                                                                (ls, us))
     s_m = prob.nodes[-1][0]
     rscale[-2], rscale[-1] = seed.sd(s_m), ls
     # lam1 at both ends: each end segment alone brought to the seed's speed at its junction;
@@ -683,11 +714,11 @@ def _end_lam1(prob, Z, col, seg, sd_target):
     """lam1 of an end segment (from rest) that reaches its junction at sd_target."""
     T = prob.dt * prob.max_steps / 3.0
     guess = 2.0 * (prob.lam2_0 if seg == 0 else prob.lam2_T) / max(T, 1e-9)
+    one = tuple(v[seg:seg + 1].copy() for v in prob.arrays(Z))
 
     def f(x):
-        Zp = Z.copy()
-        Zp[col] = x
-        row = prob.shoot(tuple(v[seg:seg + 1] for v in prob.arrays(Zp)), soft=False)[0]
+        one[6][0] = x                   # lam1 of the segment from rest
+        row = prob.shoot(one, soft=False)[0]
         if row[0] == K.PASSED_END and np.isfinite(row[2]):
             return row[2] / sd_target - 1.0
         return -1.0 if row[0] == K.STOPPED else 1.0

@@ -205,7 +205,7 @@ def _socp(pd, eps2, nodes, extra=None):
     # exceed it); only bounds that can bind: far above the torque-limited speed they
     # would only add large numbers to the problem
     x_vel = pd.x_max_velocity()[nodes][1:-1]
-    x_torque = pd.max_velocity_curve(velocity_limits=False)[nodes] ** 2
+    x_torque = pd.max_velocity_curve(velocity_limits=False, nodes=nodes) ** 2
     binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque[1:-1]))
     if binding.size:  # rows scaled to O(1)
         lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)

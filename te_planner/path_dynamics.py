@@ -170,35 +170,40 @@ class PathDynamics:
         lower[zero] = -np.inf
         return lower.max(axis=1), upper.min(axis=1)
 
-    def max_velocity_curve(self, iterations=60, velocity_limits=True):
+    def max_velocity_curve(self, iterations=60, velocity_limits=True, nodes=None):
         """
-        The maximum velocity curve sd_max(s) on the grid (N+1,).
+        The maximum velocity curve sd_max(s) on the grid (N+1,), or at the grid points of
+        the indices nodes.
 
         The largest sd at which some sdd keeps every torque within its limits (and,
-        with velocity_limits, every joint speed), found by bisection on sd^2.
+        with velocity_limits, every joint speed), found by bisection on sd^2 (point by
+        point: the same values on a subset of the grid as on the whole).
         """
-        x_vel = self.x_max_velocity() if velocity_limits else np.full(len(self.s), np.inf)
+        at = slice(None) if nodes is None else np.asarray(nodes, dtype=int)
+        mbg = self.m[at], self.b[at], self.g[at]
+        x_vel = (self.x_max_velocity()[at] if velocity_limits
+                 else np.full(len(mbg[0]), np.inf))
         cap = np.minimum(x_vel, 1e12)
         hi = np.minimum(1.0, cap)
         for _ in range(13):  # grow the bracket tenfold until inadmissible or capped
-            grow = self._admissible(hi) & (hi < cap)
+            grow = self._admissible(hi, *mbg) & (hi < cap)
             if not grow.any():
                 break
             hi[grow] = np.minimum(10 * hi[grow], cap[grow])
-        lo = np.where(self._admissible(hi), hi, 0.0)
+        lo = np.where(self._admissible(hi, *mbg), hi, 0.0)
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
-            good = self._admissible(mid)
+            good = self._admissible(mid, *mbg)
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
         return np.sqrt(lo)
 
-    def _admissible(self, x):
-        lo, hi = self.u_bounds(self.m, self.b, self.g, x)
+    def _admissible(self, x, m, b, g):
+        lo, hi = self.u_bounds(m, b, g, x)
         rest_ok = np.ones(len(x), dtype=bool)
-        zero = self.m == 0
+        zero = m == 0
         if zero.any():
-            tau = self.b * x[:, None] + self.g
+            tau = b * x[:, None] + g
             inside = (tau >= self.tau_lo) & (tau <= self.tau_hi)
             rest_ok = np.all(inside | ~zero, axis=1)
         return (lo <= hi) & rest_ok

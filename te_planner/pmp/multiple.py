@@ -431,7 +431,7 @@ def zero_inertia_points(pd):
     for j in range(pd.n):
         mj = pd.m[:, j]
         for k in np.flatnonzero(mj[:-1] * mj[1:] < 0):
-            s = brentq(lambda x: pd.evaluate(np.array([x]))[0][0, j], pd.s[k], pd.s[k + 1],
+            s = brentq(_spline_at, pd.s[k], pd.s[k + 1], args=(pd, j),
                        xtol=1e-14 * pd.length)
             m, b, g = (v[0] for v in pd.evaluate(np.array([s])))
             if b[j] == 0.0:
@@ -447,6 +447,15 @@ def zero_inertia_points(pd):
                 dm, db, dg = (v[0, j] for v in pd.evaluate(np.array([s]), True)[3:])
                 found.append((s, x, -(db * x + dg) / (dm + 2.0 * b[j]), j))
     return sorted(found)
+
+
+def _spline_at(x, pd, col):
+    """Column col of pd's splines at the scalar x: PathDynamics.evaluate's value (the same
+    arithmetic) without its array overhead."""
+    k = min(max(int(np.searchsorted(pd.s, x, side='right')) - 1, 0), len(pd.s) - 2)
+    c = pd.coef[k, :, col]
+    d = x - pd.s[k]
+    return c[0] + d * (c[1] + d * (c[2] + d * c[3]))
 
 
 def _rides_limit(pd, guess, s, j):

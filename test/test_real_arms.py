@@ -178,6 +178,23 @@ def test_a_singular_newton_system_is_no_step(ur5):
     assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
 
 
+def test_an_entry_arrived_at_on_a_torque_limit(panda):
+    """
+    The Panda's 10-waypoint walk at eps^2 = 1e-5 starts on joint 3's upper torque limit and
+    enters its velocity boundary at s = 0.065. Newton's iterates have the segment before the
+    entry arrive on that torque limit, where the arriving control does not depend on the
+    costates: written on it, the entry's conditions left lam1(0) without effect (its step
+    -8.6e6), the arc was removed and every seed failed (multiple._arriving_control). By pmp,
+    the converged direct optimum within 2e-5.
+    """
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 10, seed=10)
+    r = Planner(panda).plan(names, w, 1e-5 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    costs, limit, _ = direct_converged(panda.subset(names), w, 1e-5, FINE_GRIDS)
+    assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
+
+
 def test_an_entry_that_moves_past_a_junction():
     """
     The Kinova arm (6 joints; not among the arms of the other tests): on its 8-waypoint walk

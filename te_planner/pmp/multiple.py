@@ -215,7 +215,8 @@ class _Problem:
             return np.array([arr[2] - Z[c], arr[5] - Z[c + 1]])
         if kind == ENTRY:
             V, dV = K.boundary(self.pd.s, self.pd.coef, self.vst, j, Z[c])
-            return np.array([arr[2] - V, arr[3] - dV * V])
+            return np.array([arr[2] - V, _arriving_control(self.pd, self.eps2, arr, dV * V)
+                             - dV * V])
         V, dV = K.boundary(self.pd.s, self.pd.coef, self.vst, j, arr[1])
         if not abs(arr[2] / V - 1.0) < _ON_BOUNDARY:
             return None
@@ -470,6 +471,36 @@ def _rides_limit(pd, guess, s, j):
         tau = m[node] * a + b[node] * guess.x[k + node] + g[node]
         sides.append(bool(np.max(np.abs(tau)) >= (1.0 - RIDE_MARGIN) * pd.tau_hi[j]))
     return tuple(sides)
+
+
+def _arriving_control(pd, eps2, arr, u_b):
+    """
+    The control of an arrival row (status, s, sd, u, lam1, lam2) as the entry condition
+    u = u_b (the boundary's control) compares it: the arriving control u_a, clipped to the
+    torque bounds [lo, hi] of the arrival, plus w (u_i - u_a), u_i the interior control of
+    its lam2 (the unclipped minimiser of H), w = min(1, d / ((hi - lo) / 2)) and d >= 0 the
+    distance by which u_b keeps inside the bound that clips u_i (0 where it does not).
+
+    The roots are the entry's: where the arrival is interior, u_a = u_i; where it is
+    clipped at lo (u_i < lo) and lo < u_b, both terms of u_a - u_b + w (u_i - u_a) are
+    negative, so a clipped arrival meets the condition only where u_b is at that bound
+    itself (w = 0: an entry from a torque limit). Without the second term, a segment that
+    arrives on a torque limit has an arrival that does not depend on the costates (a
+    torque-bound arc fixes the state whatever they are): the entry's two conditions are
+    then on the state alone, and the Jacobian loses the columns of the costate unknowns
+    before it (a segment from rest on a torque limit up to the entry: lam1(0) has no
+    effect; Newton's step is then anything).
+    """
+    s, sd, lam2, u_a = arr[1], arr[2], arr[5], arr[3]
+    m, b, g = pd.evaluate(np.array([s]))
+    lo, hi = (float(v[0]) for v in pd.u_bounds(m, b, g, np.array([sd * sd])))
+    m, b, g = m[0], b[0], g[0]
+    u_i = float(-(lam2 + 2.0 * eps2 * np.dot(m, b * sd * sd + g)) / (2.0 * eps2 * np.dot(m, m)))
+    if lo <= u_i <= hi or not lo < hi:      # interior (u_a = u_i), or no admissible u
+        return u_a
+    d = u_b - lo if u_i < lo else hi - u_b
+    w = min(1.0, max(d, 0.0) / (0.5 * (hi - lo)))
+    return u_a + w * (u_i - u_a)
 
 
 def torque_bounds(pd, s, sd):
@@ -849,6 +880,22 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
                               singular)
         except _NotThrough as exc:
             del singular[exc.index]
+        except _AtPoint as exc:
+            # a ride of the limit shorter than the seed's interval next to the point: the
+            # piece from (or to) the point itself was a shot through it, which cannot be
+            # steered; solved again with the limit ridden on that side too
+            point = list(singular[exc.index])
+            point[5 if exc.after else 4] = True
+            singular[exc.index] = tuple(point)
+
+
+class _AtPoint(PmpFailure):
+    """A piece that starts (after) or ends (not after) at singular point index itself, where
+    the seed does not ride its limit, failed."""
+
+    def __init__(self, index, after, reason):
+        super().__init__(reason)
+        self.index, self.after = index, after
 
 
 class _NotThrough(PmpFailure):
@@ -876,8 +923,20 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
         n_piece = n_seg if not singular else max(8, int(round(n_seg * np.ptp(
             np.interp([s_a, s_b], guess.s, guess.t)) / T)))
         piece = [(max(a, s_a), min(b, s_b), j) for a, b, j in arcs if a < s_b and b > s_a]
-        prob, Z, out, pmerit, warm, pparts, phmax = _piece(
-            pd, eps2, guess, piece, h, n_piece, n_steps, deadline, tol, max_refine, start, end)
+        try:
+            prob, Z, out, pmerit, warm, pparts, phmax = _piece(
+                pd, eps2, guess, piece, h, n_piece, n_steps, deadline, tol, max_refine, start,
+                end)
+        except PmpFailure as exc:
+            # where the seed does not ride the limit on a side of a point, the piece starts or
+            # ends at the point itself; the optimum may still ride it there, for less than a
+            # seed interval (the Panda's 10-waypoint walk at 1e-5, for 0.021 after s = 3.16, the
+            # 150-interval seed's next grid point 0.035 after it)
+            if k and not singular[k - 1][5]:
+                raise _AtPoint(k - 1, True, str(exc)) from None
+            if k < len(singular) and not singular[k][4]:
+                raise _AtPoint(k, False, str(exc)) from None
+            raise
         if k:
             # the costate jump through the point, lam2 before - lam2 after, is >= 0 where the
             # optimum is as fast as it can be there (a higher speed would lower the cost), as

@@ -57,23 +57,25 @@ def one_joint_optimum(inertia, eps2, distance=1.0):
     return t_f, t_f + 12.0 * eps2 * inertia ** 2 * distance ** 2 / t_f ** 3
 
 
-def direct_cost(model, path, eps2, n, weights=None):
-    """The direct method's cost on about n grid intervals (energy weights: diag(weights))."""
+def direct_cost(model, path, eps2, n, weights=None, exact_limits=False):
+    """The direct method's cost on about n grid intervals (energy weights: diag(weights);
+    exact_limits: solve_direct's)."""
     pd = compute_path_dynamics(model, path, path.grid(n))
     if weights is not None:
         pd = pd.weighted(weights)
-    motion = solve_direct(pd, eps2 ** 0.5)
+    motion = solve_direct(pd, eps2 ** 0.5, exact_limits=exact_limits)
     return motion.duration + eps2 * motion.energy(pd)
 
 
-def direct_converged(model, waypoints, eps2, grids=(200, 400, 800), weights=None):
+def direct_converged(model, waypoints, eps2, grids=(200, 400, 800), weights=None,
+                     exact_limits=False):
     """
     Direct costs on refined grids and their Richardson limit with the observed order.
 
     Returns (costs, limit, order).
     """
     path = JointPath(waypoints)
-    J = np.array([direct_cost(model, path, eps2, n, weights) for n in grids])
+    J = np.array([direct_cost(model, path, eps2, n, weights, exact_limits) for n in grids])
     d1, d2 = J[0] - J[1], J[1] - J[2]
     # from above (torque limits only) or from below (velocity limits, held at the grid
     # nodes only): the observed order either way

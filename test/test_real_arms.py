@@ -195,6 +195,36 @@ def test_an_entry_arrived_at_on_a_torque_limit(panda):
     assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
 
 
+def test_torque_limit_arcs_forced_near_the_time_optimum(ur5):
+    """
+    The UR5's 20-waypoint walk at eps^2 = 1e-5 rides torque limits over much of its length,
+    through 7 zero-inertia points. With the junctions inside a torque-limit arc free, every
+    seed failed: there the arrival does not depend on a junction's lam2 (the bound fixes
+    the state) while the interior control is so sensitive to it that Newton's iterates put
+    neighbouring segments on opposite limits. From the direct solution with those segments
+    forced onto its limit (multiple.solve, torque; a velocity arc whose end is on such an
+    arc exits onto that limit), pmp answers: within 2e-5 of the converged direct optimum
+    (exact limits on 2000/4000/8000 intervals, first order here: 3.05771, 3.05733,
+    3.05714), its samples' cost within 2e-5 of the reported one, the limits kept.
+    """
+    names = ur5.joint_names
+    w = random_walk_waypoints(ur5, names, 20, seed=20)
+    r = Planner(ur5).plan(names, w, 1e-5 ** 0.5, 'pmp',
+                          PlannerSettings(sample_period=0.001, planning_timeout=60))
+    assert r.success and r.method == 'pmp', r.message
+    assert 'singular points' in r.diagnostics['shooting'], r.message
+    tr = r.trajectory
+    np.testing.assert_allclose(tr.tau, ur5.rnea_many(tr.q, tr.qd, tr.qdd), atol=1e-9)
+    samples = tr.t[-1] + 1e-5 * np.trapezoid(np.sum(tr.tau ** 2, axis=1), tr.t)
+    assert abs(samples / r.cost - 1) < 2e-5, (samples, r.cost)
+    # on a torque arc the control is at the bound of the path dynamics' splines; the
+    # samples' efforts are the URDF's inverse dynamics, 1.2e-6 from them there
+    assert np.max(np.abs(tr.tau) / ur5.torque_limits) <= 1 + 2e-6
+    assert np.max(np.abs(tr.qd) / ur5.velocity_limits) <= 1 + 1e-6
+    costs, limit, _ = direct_converged(ur5, w, 1e-5, (2000, 4000, 8000), exact_limits=True)
+    assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
+
+
 def test_an_entry_that_moves_past_a_junction():
     """
     The Kinova arm (6 joints; not among the arms of the other tests): on its 8-waypoint walk

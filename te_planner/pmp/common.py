@@ -106,6 +106,7 @@ class PmpSolution:
         """
         arc = self.motion.arc
         bj = self.motion.bjoint if self.motion.bjoint is not None else np.full(len(arc), -1)
+        bj = np.where(bj >= 0, bj, -1)          # forced or not, an arc is one arc
         s = self.motion.y[:, 0]
         out = []
         start = 0
@@ -279,7 +280,8 @@ def join(parts):
     One motion's node arrays (t, y, dy, u, arc, H, bjoint) from consecutive shot pieces
     [(t, y, dy, u, arc, H, joint)], each recorded from t = 0 and E = 0 and starting where
     the previous one ends; joint: the velocity boundary the piece starts on (-1: none),
-    recorded where its arc is VELOCITY.
+    recorded where its arc is VELOCITY, or kernel.FORCED_HI / FORCED_LO for a piece forced
+    onto a torque bound, recorded where its arc is that bound's.
 
     A junction keeps both nodes, at the same time: the end of one piece and the start of
     the next. The state is continuous there but the costates jump at a boundary entry
@@ -292,11 +294,19 @@ def join(parts):
         y = y.copy()
         y[:, 4] += E0
         for k, x in enumerate((t + t0, y, dy, u, arc, H,
-                               np.where(arc == K.VELOCITY, joint,
-                                        np.where(arc == K.BRIDGE, K.ON_BRIDGE, -1)))):
+                               _node_codes(arc, joint))):
             out[k].append(x)
         t0, E0 = out[0][-1][-1], out[1][-1][-1, 4]
     return tuple(np.concatenate(x) for x in out)
+
+
+def _node_codes(arc, joint):
+    """A piece's bjoint (ShotMotion): joint where it rides that velocity boundary,
+    ON_BRIDGE on a singular slope, the piece's FORCED_HI / FORCED_LO (as joint) where it was
+    forced onto a torque bound, else -1."""
+    forced = (joint in (K.FORCED_HI, K.FORCED_LO)) & ((arc == K.UPPER) | (arc == K.LOWER))
+    return np.where(arc == K.VELOCITY, joint, np.where(
+        arc == K.BRIDGE, K.ON_BRIDGE, np.where(forced, joint, -1)))
 
 
 def free_time_guess(pd, eps2):

@@ -50,6 +50,8 @@ DENSE_SUB = 4      # sub-steps of a node interval when a sample is integrated in
 VELOCITY = 2       # arc code: on a velocity boundary
 BRIDGE = 3         # arc code: on the singular slope through a singular point (sdd constant)
 ON_BRIDGE = -2     # the bjoint (see dense) of a node that starts an interval on it
+FORCED_HI = -3     # the bjoint of a node of a segment forced onto the upper torque bound
+FORCED_LO = -4     # and onto the lower one (FORCE_HI, FORCE_LO)
 RIDE_SLACK = 1e-6  # a forced ride may pass a torque limit by this (relative to its sdd)
 
 # vst[n + 1], the mode of a shot, a sum of flags: DETECT stops it where it crosses a
@@ -62,6 +64,11 @@ RIDE_SLACK = 1e-6  # a forced ride may pass a torque limit by this (relative to 
 DETECT = 1
 FORCE = 2
 SOFT = 4
+# FORCE_HI, FORCE_LO keep a shot on the upper (lower) torque bound of sdd whatever the
+# interior control (multiple shooting inside the torque-limit arcs of its seed: there the
+# state does not depend on the costates, and the arc's exit is the next segment's)
+FORCE_HI = 8
+FORCE_LO = 16
 
 # shot status codes
 STOPPED = 0        # sd came back to 0 at s_end <= s_f
@@ -172,11 +179,11 @@ def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, de
         if r_lo > lo:
             lo = r_lo
             j_lo = i
+    mode = int(vst[n + 1])
     if bj >= 0:
         # riding joint bj's velocity boundary: u = dV/ds sd, while the interior
         # control would go faster (its multiplier -(dL/du + lam2) >= 0)
         ub = _boundary_slope(vst[bj], val[3 * n + bj], val[4 * n + bj]) * sd
-        mode = int(vst[n + 1])
         # a ridden boundary that exits onto a torque limit meets it at the exit, up to the
         # junction residual: riding it there is not leaving the limits
         slack = RIDE_SLACK * (abs(ub) + 1.0) if mode & FORCE else 0.0
@@ -189,6 +196,14 @@ def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, de
         u = 0.5 * (lo + hi)
         arc = INADMISSIBLE
         j = -1
+    elif mode & FORCE_HI:
+        u = hi
+        arc = UPPER
+        j = j_hi
+    elif mode & FORCE_LO:
+        u = lo
+        arc = LOWER
+        j = j_lo
     elif u_int > hi:
         u = hi
         arc = UPPER
@@ -559,6 +574,10 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
         vst[n + 1] = mode0
         if not last and bjoint[node] >= 0 and bjoint[node + 1] == bjoint[node]:
             vst[n + 1] = float(int(mode0) | FORCE)
+        elif not last and bjoint[node] == FORCED_HI and bjoint[node + 1] == FORCED_HI:
+            vst[n + 1] = float(int(mode0) | FORCE_HI)
+        elif not last and bjoint[node] == FORCED_LO and bjoint[node + 1] == FORCED_LO:
+            vst[n + 1] = float(int(mode0) | FORCE_LO)
         for c in range(5):
             y[c] = y_nodes[base, c]
         span = 0.0 if last else t - t_nodes[node]
@@ -601,6 +620,8 @@ SEG_FIXED = 1      # from (s0, sd = a)
 SEG_ENTRY = 2      # from joint j's velocity boundary at s0 = a (sd = V_j), riding it
 SEG_BOUNDARY = 3   # from joint j's velocity boundary at a fixed s0, riding it
 SEG_EXIT = 4       # from joint j's velocity boundary at s0 = a, leaving it (interior law)
+SEG_TORQUE_HI = 5  # as SEG_FIXED, forced onto the upper torque bound (FORCE_HI)
+SEG_TORQUE_LO = 6  # the same on the lower one
 
 
 @njit(cache=True, error_model='numpy')
@@ -635,11 +656,13 @@ def segment_start(grid, coef, tau_lo, tau_hi, vst, eps2, kind, joint, s0, a, lam
     v = vst.copy()
     riding = kind == SEG_ENTRY or kind == SEG_BOUNDARY
     v[n] = float(joint) if riding else -1.0
-    v[n + 1] = (FORCE if riding else 0) + (SOFT if soft else 0)
+    v[n + 1] = ((FORCE if riding else 0) + (SOFT if soft else 0)
+                + (FORCE_HI if kind == SEG_TORQUE_HI else 0)
+                + (FORCE_LO if kind == SEG_TORQUE_LO else 0))
     if kind == SEG_REST:
         return v, 0.0, 0.0, lam1, lam2
     ss = a if kind == SEG_ENTRY or kind == SEG_EXIT else s0
-    if kind == SEG_FIXED:
+    if kind == SEG_FIXED or kind == SEG_TORQUE_HI or kind == SEG_TORQUE_LO:
         sd = a
     else:
         sd, _ = boundary(grid, coef, vst, joint, ss)

@@ -108,18 +108,23 @@ def from_direct(problem, motion):
     """
     Multiple shooting from ``motion``, a direct solution on the whole grid of problem.pd
     (where every rung failed; the planner's has the limits at the grid points only), with
-    the shared check; PmpFailure if it fails too.
+    the shared check; where that fails, once more with the fixed junctions inside its
+    torque-limit arcs forced onto them (multiple.solve, torque); PmpFailure if both fail.
     """
     problem.use_seed(motion, 'direct')
     return solve(problem, (Rung('multiple shooting from the direct solution',
                                 lambda p: _from_seed(p, *p.seed('direct')),
-                                lambda p: True),))
+                                lambda p: True),
+                           Rung('the same with its torque-limit arcs forced',
+                                lambda p: _from_seed(p, *p.seed('direct'), torque=True),
+                                lambda p: True)))
 
 
-def _from_seed(p, guess, arcs):
-    """Multiple shooting from a seed, cut at the singular points it passes through."""
+def _from_seed(p, guess, arcs, torque=False):
+    """Multiple shooting from a seed, cut at the singular points it passes through (torque:
+    multiple.solve's)."""
     return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
-                          singular=multiple.singular_points(p.pd, guess))
+                          singular=multiple.singular_points(p.pd, guess), torque=torque)
 
 
 def _phases(p):

@@ -50,10 +50,15 @@ from .common import (PmpFailure, PmpSolution, PlanningTimeout, ShotMotion, betwe
                      velocity_excesses)
 
 FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
+# a fixed junction inside a torque-limit arc of the seed: its segment is forced onto the
+# upper (lower) torque bound (see solve, torque)
+TORQUE_HI, TORQUE_LO = 'fixed, on the upper torque limit', 'fixed, on the lower torque limit'
+FIXEDS = (FIXED, TORQUE_HI, TORQUE_LO)
 # an exit from a velocity boundary where its control reaches the upper or lower torque limit
 EXIT_HI, EXIT_LO = 'exit onto the upper torque limit', 'exit onto the lower torque limit'
 EXITS = (EXIT, EXIT_HI, EXIT_LO)
-_KIND = {FIXED: K.SEG_FIXED, ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT,
+_KIND = {FIXED: K.SEG_FIXED, TORQUE_HI: K.SEG_TORQUE_HI, TORQUE_LO: K.SEG_TORQUE_LO,
+         ENTRY: K.SEG_ENTRY, BOUNDARY: K.SEG_BOUNDARY, EXIT: K.SEG_EXIT,
          EXIT_HI: K.SEG_EXIT, EXIT_LO: K.SEG_EXIT}
 _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
@@ -211,7 +216,7 @@ class _Problem:
             return np.array([arr[2] - back[2], arr[5] - back[5]])
         s, kind, j = self.nodes[i - 1]
         c, _ = self.cols[i - 1]
-        if kind == FIXED:
+        if kind in FIXEDS:
             return np.array([arr[2] - Z[c], arr[5] - Z[c + 1]])
         if kind == ENTRY:
             V, dV = K.boundary(self.pd.s, self.pd.coef, self.vst, j, Z[c])
@@ -597,6 +602,57 @@ def _steadying(pd, seed, pos):
     return extra
 
 
+def torque_runs(pd, guess):
+    """
+    The torque-limit arcs of the grid motion guess (a direct solution, which holds its
+    limits at its grid points): [(s_first, s_last, side)], side +1 where its control is at
+    the upper bound of sdd, -1 at the lower one: runs of its intervals where at either
+    node a joint's torque is at its limit (within RIDE_MARGIN) on that side of sdd (the
+    upper limit of a joint with m_j > 0 bounds sdd from above, with m_j < 0 from below).
+    """
+    s, x, a = guess.s, guess.x, guess.a
+    m, b, g = pd.evaluate(s)
+    side = np.zeros(len(a), dtype=int)
+    for node in (0, 1):
+        k = np.arange(len(a)) + node
+        tau = m[k] * a[:, None] + b[k] * x[k, None] + g[k]
+        at_hi = tau >= pd.tau_hi - RIDE_MARGIN * np.abs(pd.tau_hi)
+        at_lo = tau <= pd.tau_lo + RIDE_MARGIN * np.abs(pd.tau_lo)
+        up = np.any((at_hi & (m[k] > 0)) | (at_lo & (m[k] < 0)), axis=1)
+        down = np.any((at_lo & (m[k] > 0)) | (at_hi & (m[k] < 0)), axis=1)
+        side = np.where(side == 0, np.where(up & ~down, 1, np.where(down & ~up, -1, 0)),
+                        np.where((side == 1) & down | (side == -1) & up, 2, side))
+    runs, k = [], 0
+    while k < len(side):
+        if side[k] not in (1, -1):
+            k += 1
+            continue
+        e = k
+        while e + 1 < len(side) and side[e + 1] == side[k]:
+            e += 1
+        runs.append((float(s[k]), float(s[e + 1]), int(side[k])))
+        k = e + 1
+    return runs
+
+
+def _forced(nodes, runs, margin, unforced=()):
+    """nodes with each fixed junction whose segment (up to the next junction) lies inside a
+    torque-limit run of the seed, margin away from its ends, made TORQUE_HI or TORQUE_LO
+    (the meeting, the last, stays fixed); not those of the segments in unforced
+    [(s_start, s_end)], where that was tried and its multiplier came out negative."""
+    out = list(nodes)
+    for i in range(len(nodes) - 1):
+        s, kind, j = nodes[i]
+        s_next = nodes[i + 1][0]
+        if kind != FIXED or any(a < s_next and s < b for a, b in unforced):
+            continue
+        for a, b, side in runs:
+            if a + margin <= s and s_next <= b - margin:
+                out[i] = (s, TORQUE_HI if side > 0 else TORQUE_LO, j)
+                break
+    return out
+
+
 def _with_meeting(s_b, nodes):
     if nodes[-1][1] != FIXED:
         nodes.append((0.5 * (nodes[-1][0] + s_b), FIXED, -1))
@@ -633,7 +689,7 @@ def _initial(prob, seed):
     s = np.array([n[0] for n in prob.nodes[:-1]])
     c = np.array([col for col, _ in prob.cols], dtype=int)
     kind = [n[1] for n in prob.nodes[:-1]]
-    fixed = np.array([k == FIXED for k in kind], dtype=bool)
+    fixed = np.array([k in FIXEDS for k in kind], dtype=bool)
     # fixed junctions: the seed's speed, and lam2 of its control
     if fixed.any():
         sd, cf = seed.sd(s[fixed]), c[fixed]
@@ -859,7 +915,7 @@ def _descent(prob, Z, R, J, rscale, drop=True):
 
 
 def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6,
-          max_refine=6, singular=()):
+          max_refine=6, singular=(), torque=False):
     """
     The optimum by multiple shooting from the grid motion ``guess`` (a coarse direct
     solution) with its velocity arcs ``arcs`` [(s_first, s_last, joint)]: Newton on a
@@ -869,15 +925,26 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     singular: singular points the optimum may pass through (singular_points): the path is
     cut there into pieces solved one by one, each from and to its ends' states. Where the
     pieces show that the optimum passes below a point, it is solved again without that cut.
+
+    torque: the segments of fixed junctions inside the seed's torque-limit arcs
+    (torque_runs) are forced onto that torque bound: the state there does not depend on
+    the costates, and near the time optimum the interior control is so sensitive to lam2
+    that the unforced segments' iterates jump from one limit to the other (the arc's exit
+    is then in the segment of the last junction inside it, which is not forced). After
+    convergence each forced segment's multiplier is checked (the interior control beyond
+    the bound); where it is not, that segment is solved again unforced.
     """
     # the seed's touches (arcs of one node) are left out: an arc is added where the motion
     # without them breaks the limit
     arcs = [(a, b, j) for a, b, j in arcs if b > a]
     singular = list(singular)
+    runs = torque_runs(pd, guess) if torque else None
+    if torque and not runs:
+        raise PmpFailure('the seed has no torque-limit arcs')
     while True:
         try:
             return _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
-                              singular)
+                              singular, runs)
         except _NotThrough as exc:
             del singular[exc.index]
         except _AtPoint as exc:
@@ -907,7 +974,8 @@ class _NotThrough(PmpFailure):
         self.index = index
 
 
-def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine, singular):
+def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine, singular,
+               runs=None):
     """solve, cut at every point of singular."""
     h = float(np.max(np.diff(guess.s)))
     T = guess.duration
@@ -926,7 +994,7 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
         try:
             prob, Z, out, pmerit, warm, pparts, phmax = _piece(
                 pd, eps2, guess, piece, h, n_piece, n_steps, deadline, tol, max_refine, start,
-                end)
+                end, runs)
         except PmpFailure as exc:
             # where the seed does not ride the limit on a side of a point, the piece starts or
             # ends at the point itself; the optimum may still ride it there, for less than a
@@ -992,18 +1060,24 @@ def _bridge(pd, eps2, point, s_a, s_b):
     return t, y, dy, u, np.full(len(s), K.BRIDGE), np.zeros(len(s)), -1
 
 
-def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, start, end):
+def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, start, end,
+           runs=None):
     """
     One piece of the path (from start to end, None: rest): (problem, Z, arrivals, merit,
     Warm, parts, max |H|). Velocity arcs are added where its motion breaks a limit, and
     an arc whose control passes a torque limit before it exits gets its exit there.
     """
-    tried, limit_exits = [], {}
-    for _ in range(4):
+    tried, unforced = [], []
+    # with torque runs: a velocity arc of the seed whose last node is on a torque-limit run
+    # exits onto that limit
+    limit_exits = {} if runs is None else {
+        (j, b): EXIT_HI if side > 0 else EXIT_LO for a, b, j in arcs
+        for r_a, r_b, side in runs if r_a <= b < r_b}
+    for _ in range(4 if runs is None else 8):
         merged = _merged(arcs)
         prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, merged, n_seg, n_steps,
                                                 deadline, tol, max_refine, start, end,
-                                                limit_exits)
+                                                limit_exits, runs, unforced)
         if not prob.ordered(Z):
             # an entry or exit moved onto or past a neighbouring junction (Newton's iterates
             # may; a motion, whose segments would run backwards, may not): the arcs where
@@ -1020,6 +1094,10 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
             continue
         try:
             parts, hmax = _strict_parts(prob, Z, out, warm.u_scale)
+        except _Unforce as exc:
+            unforced += exc.spans
+            tried.append(f'{len(exc.spans)} segments unforced')
+            continue
         except _Inadmissible as exc:
             exits = _limit_exits(prob, Z, exc.segments)
             if not exits or not exits.keys() - limit_exits.keys():
@@ -1114,8 +1192,9 @@ def _merged(arcs):
 
 
 def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
-                start=None, end=None, limit_exits=None):
-    """Newton on the junctions of one piece: (problem, Z, arrivals, merit, Warm)."""
+                start=None, end=None, limit_exits=None, runs=None, unforced=()):
+    """Newton on the junctions of one piece: (problem, Z, arrivals, merit, Warm); runs,
+    unforced: see solve (torque) and _forced."""
     seed = _Seed(guess, arcs)
     rpd = pd.reversed()
     T = guess.duration
@@ -1124,6 +1203,8 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     nodes = _place(pd, seed, n_seg, s_a, s_b, limit_exits, singular)
     refined = 0
     while True:
+        if runs is not None:
+            nodes = _forced(nodes, runs, seed.h, unforced)
         prob = _Problem(pd, rpd, eps2, nodes, T / max(n_steps // 4, 100), 3 * n_steps + 100,
                         deadline, start, end)
         Z, zscale, rscale = _initial(prob, seed)
@@ -1230,7 +1311,7 @@ def _strict_parts(prob, Z, out, u_scale):
         raise _Inadmissible(np.flatnonzero(bad))
     pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
-    parts, hmax = [], 0.0
+    parts, hmax, negative = [], 0.0, []
     for i in range(prob.M):
         kind, back, joint, s0, a, lam2, lam1, target = (x[i] for x in arrays)
         p = prob.rpd if back else pd
@@ -1242,6 +1323,9 @@ def _strict_parts(prob, Z, out, u_scale):
         hmax = max(hmax, float(np.max(np.abs(H))))
         if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY):
             _check_multiplier(pd, eps2, y, joint, u_scale)
+        if kind in (K.SEG_TORQUE_HI, K.SEG_TORQUE_LO) and not _bound_multiplier_ok(
+                pd, eps2, y, u, 1.0 if kind == K.SEG_TORQUE_HI else -1.0, u_scale):
+            negative.append((prob.nodes[i - 1][0], prob.nodes[i][0]))
         if kind == K.SEG_ENTRY:
             eta = out[i - 1][5] - l2           # lam2 before the entry - lam2 after
             if eta < -1e-9 * (abs(l2) + abs(out[i - 1][5])):
@@ -1252,8 +1336,33 @@ def _strict_parts(prob, Z, out, u_scale):
             t, y, dy, u, arc = _forward_time(pd.length, t, y, dy, u, arc)
             H = H[::-1]
         parts.append((t, y, dy, u, arc, H, joint if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY)
-                      else -1))
+                      else _FORCED_CODE.get(kind, -1)))
+    if negative:
+        raise _Unforce(negative)
     return parts, hmax
+
+
+_FORCED_CODE = {K.SEG_TORQUE_HI: K.FORCED_HI, K.SEG_TORQUE_LO: K.FORCED_LO}
+
+
+class _Unforce(PmpFailure):
+    """Forced torque segments [(s_start, s_end)] whose multiplier is negative: the
+    optimum leaves the bound there."""
+
+    def __init__(self, spans):
+        super().__init__('a segment forced onto a torque limit has a negative multiplier')
+        self.spans = spans
+
+
+def _bound_multiplier_ok(pd, eps2, y, u, side, u_scale):
+    """Whether a segment forced onto the upper (side +1) or lower (-1) torque bound of sdd,
+    its nodes y and controls u, has the interior control beyond that bound throughout (the
+    bound's multiplier >= 0: the forced control is the minimiser of H)."""
+    s, sd, lam2 = y[:, 0], y[:, 1], y[:, 3]
+    m, b, g = pd.evaluate(s)
+    mm = np.sum(m * m, axis=1)
+    u_int = -(lam2 / (2.0 * eps2) + np.sum(m * (b * (sd ** 2)[:, None] + g), axis=1)) / mm
+    return bool(np.min(side * (u_int - u)) >= -1e-6 * u_scale)
 
 
 def _check_multiplier(pd, eps2, y, joint, u_scale):

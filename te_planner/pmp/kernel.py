@@ -532,8 +532,9 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
     steps of a DENSE_SUB-th of the node interval, or an NSUB-th where the law switches
     inside it (the law differs at its two nodes). Where two nodes share a time (a junction of shot
     pieces) the later one is used. A time at or after the last node gives that node. An
-    interval with the same ridden boundary at both nodes is on it throughout (mode FORCE);
-    one whose first node's bjoint is ON_BRIDGE is on a singular slope (constant sdd).
+    interval with the same ridden boundary at both nodes is on it throughout (mode FORCE),
+    one with FORCED_HI (FORCED_LO) at both on that torque bound (FORCE_HI, FORCE_LO); one
+    whose first node's bjoint is ON_BRIDGE is on a singular slope (constant sdd).
     """
     n = tau_lo.shape[0]
     vst = vst.copy()

@@ -8,7 +8,8 @@ lam2(t_f) from H = 0 there, lam1(t_f) unknown), and meets the forward chain at s
 Every other junction carries the start of its segment; lam1 there follows from H = 0
 (the problem is autonomous with free final time, so H = 0 holds along every segment):
 
-- fixed (s_i given): unknowns (sd, lam2);
+- fixed (s_i given): unknowns (sd, lam2); inside a torque-limit arc of the seed, its
+  segment may be forced onto that bound (solve's torque: TORQUE_HI, TORQUE_LO);
 - entry onto joint j's velocity boundary: unknowns (s_in, lam2); the segment starts on
   the boundary, sd = V_j(s_in), and rides it (kernel mode FORCE) to the next junction.
   Conditions on the arriving segment: it reaches the boundary, sd = V_j, with the

@@ -198,7 +198,11 @@ class PathDynamics:
             hi = np.where(good, hi, mid)
         return np.sqrt(lo)
 
-    def _admissible(self, x, m, b, g):
+    def _admissible(self, x, m=None, b=None, g=None):
+        """Whether some sdd keeps every torque within its limits at sd^2 = x (N+1,) on the
+        grid, or at the grid points whose m, b, g are given."""
+        if m is None:
+            m, b, g = self.m, self.b, self.g
         lo, hi = self.u_bounds(m, b, g, x)
         rest_ok = np.ones(len(x), dtype=bool)
         zero = m == 0

@@ -214,3 +214,39 @@ def test_the_motion_ends_at_rest_without_a_jump(arm):
     for dt in (1e-7 * t_f, 1e-5 * t_f):
         _, sd, sdd = r.motion.state(np.array([t_f - dt]))
         assert sd[0] / dt == pytest.approx(-sdd[0], rel=1e-4)
+
+
+def test_forced_torque_arcs_and_a_warm_start_from_them(arm):
+    """
+    Multiple shooting with the seed's torque-limit arcs forced (multiple.solve, torque) finds
+    the same optimum as without, its forced intervals sampled on their bound; its warm
+    start at other eps starts unforced: at 2 eps^2 the torque arcs are shorter, and from
+    the forced junctions resolve stopped on a negative multiplier (a review found it).
+    """
+    from te_planner.pmp.common import seed_arcs
+    from te_planner.pmp import kernel
+    path = JointPath(ARM_PATHS['s_curve'])
+    pd = compute_path_dynamics(arm, path, path.grid(400))
+    eps2 = 1e-4
+    guess = solve_direct(pd, eps2 ** 0.5)
+    arcs = seed_arcs(pd, guess)
+    sols = [multiple.solve(pd, eps2, guess, arcs, 64, torque=t,
+                           singular=multiple.singular_points(pd, guess)) for t in (False, True)]
+    plain, forced = (s.duration + eps2 * s.energy for s in sols)
+    assert abs(forced / plain - 1) < 1e-9, (plain, forced)
+    motion = sols[1].motion
+    on = np.flatnonzero(motion.bjoint == kernel.FORCED_HI)
+    assert on.size > 10
+    # every forced interval's samples on the upper bound of sdd
+    k = on[np.isin(on + 1, on)]
+    t = 0.5 * (motion.t[k] + motion.t[k + 1])
+    s, sd, u = motion.state(t)
+    m, b, g = pd.evaluate(s)
+    hi = pd.u_bounds(m, b, g, sd ** 2)[1]
+    np.testing.assert_allclose(u, hi, rtol=1e-12, atol=1e-12)
+    assert all(kind in (multiple.FIXED, multiple.ENTRY, multiple.BOUNDARY) + multiple.EXITS
+               for _, kind, _ in sols[1].restart.nodes)
+    for f in (1.3, 2.0):
+        again = [multiple.resolve(pd, f * eps2, s.restart) for s in sols]
+        a, b2 = (x.duration + f * eps2 * x.energy for x in again)
+        assert abs(b2 / a - 1) < 1e-9, (f, a, b2)

@@ -225,6 +225,29 @@ def test_torque_limit_arcs_forced_near_the_time_optimum(ur5):
     assert abs(r.cost / limit - 1) < 2e-5, (r.cost, costs, limit)
 
 
+def test_an_exit_onto_a_torque_limit_from_the_seed_is_only_a_guess(panda):
+    """
+    With the torque-limit arcs forced, a velocity arc whose last seed node is on a torque-
+    limit run exits onto that limit. On the Panda's 10-waypoint walk at 1e-5 from the
+    150-interval seed, joint 1's arc ending at s = 4.677 has such a run (4.677, 4.729) after
+    it, but the optimum leaves the boundary onto an interior arc of 0.004 first: with that
+    exit Newton found no descent in the piece (a review found it). Where a piece fails with
+    such exits, it is solved again with plain exits: the same optimum as without forcing.
+    """
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 10, seed=10)
+    path = JointPath(w)
+    pd = compute_path_dynamics(panda.subset(names), path, path.grid(1000))
+    eps2 = 1e-5
+    guess = _seed(pd, eps2)
+    arcs = seed_arcs(pd, guess)
+    points = multiple.singular_points(pd, guess)
+    costs = [multiple.solve(pd, eps2, guess, arcs, 64, torque=torque, singular=points)
+             for torque in (False, True)]
+    plain, forced = (s.duration + eps2 * s.energy for s in costs)
+    assert abs(forced / plain - 1) < 1e-8, (plain, forced)
+
+
 def test_an_entry_that_moves_past_a_junction():
     """
     The Kinova arm (6 joints; not among the arms of the other tests): on its 8-waypoint walk

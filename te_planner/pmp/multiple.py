@@ -1074,11 +1074,23 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
     limit_exits = {} if runs is None else {
         (j, b): EXIT_HI if side > 0 else EXIT_LO for a, b, j in arcs
         for r_a, r_b, side in runs if r_a <= b < r_b}
+    derived = dict(limit_exits)
     for _ in range(4 if runs is None else 8):
         merged = _merged(arcs)
-        prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, merged, n_seg, n_steps,
-                                                deadline, tol, max_refine, start, end,
-                                                limit_exits, runs, unforced)
+        try:
+            prob, Z, out, merit, warm = _solve_arcs(pd, eps2, guess, merged, n_seg, n_steps,
+                                                    deadline, tol, max_refine, start, end,
+                                                    limit_exits, runs, unforced)
+        except PmpFailure:
+            # an exit onto a torque limit taken from the seed's runs where the optimum
+            # leaves the boundary onto a short interior arc first (shorter than a seed
+            # interval): those exits have no root nearby; once more with plain exits
+            if not derived:
+                raise
+            limit_exits = {k: v for k, v in limit_exits.items() if k not in derived}
+            derived = {}
+            tried.append('plain exits')
+            continue
         if not prob.ordered(Z):
             # an entry or exit moved onto or past a neighbouring junction (Newton's iterates
             # may; a motion, whose segments would run backwards, may not): the arcs where
@@ -1115,8 +1127,7 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
         for s, joint in over:
             tried.append(f'{joint} at s = {s:.4g}')
             arcs = arcs + [_new_arc(arcs, s, joint, h)]
-    raise PmpFailure('its motion still breaks velocity limits after adding arcs for '
-                     + ', '.join(tried))
+    raise PmpFailure('no admissible motion after ' + ', '.join(tried))
 
 
 def _moved_arcs(prob, Z):
@@ -1227,7 +1238,10 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     prob.dt = T / n_steps
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
     ls = lam2_scale(pd, eps2, seed.u_scale)
-    warm = Warm(nodes=prob.nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
+    # a warm start at another eps starts unforced (there the torque arcs are others; a
+    # forced junction's unknowns are a fixed one's)
+    nodes = [(s, FIXED if kind in FIXEDS else kind, j) for s, kind, j in prob.nodes]
+    warm = Warm(nodes=nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=zscale == ls,
                 lam2_r=rscale == ls, T=T, eps2=eps2, u_scale=seed.u_scale)
     return prob, Z, out, merit, warm
 
@@ -1312,7 +1326,9 @@ def _strict_parts(prob, Z, out, u_scale):
         raise _Inadmissible(np.flatnonzero(bad))
     pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
-    parts, hmax, negative = [], 0.0, []
+    # a forced segment with a negative multiplier first (it is solved again unforced),
+    # then the first other failure
+    parts, hmax, negative, failure = [], 0.0, [], None
     for i in range(prob.M):
         kind, back, joint, s0, a, lam2, lam1, target = (x[i] for x in arrays)
         p = prob.rpd if back else pd
@@ -1322,17 +1338,20 @@ def _strict_parts(prob, Z, out, u_scale):
                              True, v)
         t, y, dy, u, arc, H = recorded(res, rec)
         hmax = max(hmax, float(np.max(np.abs(H))))
-        if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY):
-            _check_multiplier(pd, eps2, y, joint, u_scale)
+        if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY) and failure is None:
+            try:
+                _check_multiplier(pd, eps2, y, joint, u_scale)
+            except PmpFailure as exc:
+                failure = exc
         if kind in (K.SEG_TORQUE_HI, K.SEG_TORQUE_LO) and not _bound_multiplier_ok(
                 pd, eps2, y, u, 1.0 if kind == K.SEG_TORQUE_HI else -1.0, u_scale):
             negative.append((prob.nodes[i - 1][0], prob.nodes[i][0]))
-        if kind == K.SEG_ENTRY:
+        if kind == K.SEG_ENTRY and failure is None:
             eta = out[i - 1][5] - l2           # lam2 before the entry - lam2 after
             if eta < -1e-9 * (abs(l2) + abs(out[i - 1][5])):
-                raise PmpFailure(f'the velocity boundary arc of joint {joint} entered at s = '
-                                 f'{ss:.4g} has a negative jump ({eta:.3g}): the seed\'s arc '
-                                 'structure is not the optimum\'s')
+                failure = PmpFailure(f'the velocity boundary arc of joint {joint} entered at '
+                                     f's = {ss:.4g} has a negative jump ({eta:.3g}): the '
+                                     'seed\'s arc structure is not the optimum\'s')
         if back:
             t, y, dy, u, arc = _forward_time(pd.length, t, y, dy, u, arc)
             H = H[::-1]
@@ -1340,6 +1359,8 @@ def _strict_parts(prob, Z, out, u_scale):
                       else _FORCED_CODE.get(kind, -1)))
     if negative:
         raise _Unforce(negative)
+    if failure is not None:
+        raise failure
     return parts, hmax
 
 

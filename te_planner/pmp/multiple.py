@@ -156,10 +156,8 @@ class _Problem:
 
     def position(self, i, Z):
         """s of junction i (1..M-1) at Z."""
-        s, kind, _ = self.nodes[i - 1]
-        if (kind == ENTRY or kind in EXITS) and i < self.M - 1:
-            return Z[self.cols[i - 1][0]]
-        return s
+        c = self._pos_col[i - 1]
+        return Z[c] if c >= 0 else self._s[i - 1]
 
     def junction_positions(self, Z):
         """s of junctions 1..M-1 at Z."""
@@ -253,13 +251,11 @@ class _Problem:
         or boundary junction that an entry or exit reaches first, at beta (None, inf if
         none does).
         """
-        moving = np.array([False] + [self.nodes[i - 1][1] == ENTRY or
-                                     self.nodes[i - 1][1] in EXITS
-                                     for i in range(1, self.M - 1)] + [False, False])
+        # the piece's start, junctions 1..M-1, its end
+        moving = np.concatenate([[False], self._pos_col >= 0, [False]])
         pos = self.positions(Z)
         vel = np.zeros(len(pos))
-        vel[1:self.M - 1] = [step[self.cols[i][0]] for i in range(self.M - 2)]
-        vel[~moving] = 0.0
+        vel[moving] = step[self._pos_col[self._pos_col >= 0]]
         gap, closing = np.diff(pos), -np.diff(vel)
         with np.errstate(divide='ignore', invalid='ignore'):
             ratio = np.where(closing > 0, gap / closing, np.inf)
@@ -498,10 +494,8 @@ def _arriving_control(pd, eps2, arr, u_b):
     effect; Newton's step is then anything).
     """
     s, sd, lam2, u_a = arr[1], arr[2], arr[5], arr[3]
-    m, b, g = pd.evaluate(np.array([s]))
-    lo, hi = (float(v[0]) for v in pd.u_bounds(m, b, g, np.array([sd * sd])))
-    m, b, g = m[0], b[0], g[0]
-    u_i = float(-(lam2 + 2.0 * eps2 * np.dot(m, b * sd * sd + g)) / (2.0 * eps2 * np.dot(m, m)))
+    lo, hi = torque_bounds(pd, s, sd)
+    u_i = float(interior_control(pd, eps2, np.array([s]), np.array([sd]), np.array([lam2]))[0])
     if lo <= u_i <= hi or not lo < hi:      # interior (u_a = u_i), or no admissible u
         return u_a
     d = u_b - lo if u_i < lo else hi - u_b
@@ -514,6 +508,14 @@ def torque_bounds(pd, s, sd):
     m, b, g = pd.evaluate(np.array([float(s)]))
     lo, hi = pd.u_bounds(m, b, g, np.array([sd * sd]))
     return float(lo[0]), float(hi[0])
+
+
+def interior_control(pd, eps2, s, sd, lam2):
+    """The interior control (the unclipped minimiser of H) at (s, sd) with costate lam2
+    (arrays of one shape): the inverse of lam2_of_control."""
+    m, b, g = pd.evaluate(s)
+    return -(lam2 / (2.0 * eps2) + np.sum(m * (b * (sd ** 2)[:, None] + g), axis=1)) / \
+        np.sum(m * m, axis=1)
 
 
 def lam2_of_control(pd, eps2, s, sd, u):
@@ -1380,19 +1382,14 @@ def _bound_multiplier_ok(pd, eps2, y, u, side, u_scale):
     """Whether a segment forced onto the upper (side +1) or lower (-1) torque bound of sdd,
     its nodes y and controls u, has the interior control beyond that bound throughout (the
     bound's multiplier >= 0: the forced control is the minimiser of H)."""
-    s, sd, lam2 = y[:, 0], y[:, 1], y[:, 3]
-    m, b, g = pd.evaluate(s)
-    mm = np.sum(m * m, axis=1)
-    u_int = -(lam2 / (2.0 * eps2) + np.sum(m * (b * (sd ** 2)[:, None] + g), axis=1)) / mm
+    u_int = interior_control(pd, eps2, y[:, 0], y[:, 1], y[:, 3])
     return bool(np.min(side * (u_int - u)) >= -1e-6 * u_scale)
 
 
 def _check_multiplier(pd, eps2, y, joint, u_scale):
     """Riding a velocity boundary needs the interior control at or above the boundary's."""
-    s, sd, lam2 = y[:, 0], y[:, 1], y[:, 3]
-    m, b, g = pd.evaluate(s)
-    mm = np.sum(m * m, axis=1)
-    u_int = -(lam2 / (2.0 * eps2) + np.sum(m * (b * (sd ** 2)[:, None] + g), axis=1)) / mm
+    s, sd = y[:, 0], y[:, 1]
+    u_int = interior_control(pd, eps2, s, sd, y[:, 3])
     dq = np.array([K.boundary(pd.s, pd.coef, pd.velocity_state(), joint, x)[1] for x in s])
     low = u_int - dq * sd
     if np.min(low) < -1e-6 * u_scale:

@@ -20,6 +20,7 @@ costs; their coefficients are plain arrays so compiled code can use them.
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.linalg import solve_banded
 
 
@@ -133,13 +134,12 @@ class PathDynamics:
     def _splines(self, s, cols, derivative=False):
         """Values (K, cols) of the splines' columns cols at s (K,), and their s-derivatives
         (None unless derivative)."""
-        s = np.asarray(s, dtype=float)
-        k = self.interval(s)
-        d = (s - self.s[k])[:, None]
-        c = self.coef[k][:, :, cols]
-        val = c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
-        der = c[:, 1] + d * (2 * c[:, 2] + 3 * d * c[:, 3]) if derivative else None
-        return val, der
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        width = cols.stop - cols.start
+        val = np.empty((len(s), width))
+        der = np.empty((len(s), width)) if derivative else val
+        _spline_values(self.s, self.coef, s, cols.start, cols.stop, derivative, val, der)
+        return val, der if derivative else None
 
     def x_max_velocity(self, s=None):
         """
@@ -301,3 +301,19 @@ def _segment_splines(s, knots, values):
     coef[:, 2] = (3.0 * slope - 2.0 * dl - dr) / h
     coef[:, 3] = (dl + dr - 2.0 * slope) / h ** 2
     return coef
+
+
+@njit(cache=True, error_model='numpy')
+def _spline_values(grid, coef, s, c0, c1, derivative, val, der):
+    """PathDynamics._splines compiled: the columns c0..c1-1 of the grid interval's cubic
+    at each s (the interval as PathDynamics.interval finds it), and their s-derivatives
+    into der if derivative (the same operations in the same order as the array form)."""
+    last = grid.shape[0] - 2
+    for i in range(s.shape[0]):
+        k = min(max(np.searchsorted(grid, s[i], side='right') - 1, 0), last)
+        d = s[i] - grid[k]
+        for c in range(c0, c1):
+            a1, a2, a3 = coef[k, 1, c], coef[k, 2, c], coef[k, 3, c]
+            val[i, c - c0] = coef[k, 0, c] + d * (a1 + d * (a2 + d * a3))
+            if derivative:
+                der[i, c - c0] = a1 + d * (2.0 * a2 + 3.0 * d * a3)

@@ -323,10 +323,7 @@ def boundary(pd, joint, s):
 def pd_dq(pd, s, order=1):
     """q'(s) (order 1) or q''(s) (order 2), (K, n), from the path-dynamics splines (exact:
     q' is quadratic per segment)."""
-    k = pd.interval(s)
-    d = (s - pd.s[k])[:, None]
-    c = pd.coef[k][:, :, (2 + order) * pd.n:(3 + order) * pd.n]
-    return c[:, 0] + d * (c[:, 1] + d * (c[:, 2] + d * c[:, 3]))
+    return pd._splines(s, slice((2 + order) * pd.n, (3 + order) * pd.n))[0]
 
 
 def velocity_excess(pd, motion, tol):
@@ -355,13 +352,24 @@ def between_nodes(motion, pd, per=BETWEEN):
     t, y = motion.t, motion.y
     near = _near_limits(pd, motion)
     f = np.arange(1, per + 1) / (per + 1)
-    k = np.flatnonzero(near)
+    # an interval whose two nodes ride one velocity boundary rides it throughout (as
+    # kernel.dense integrates it): there sd = V_j(s), so the points are placed evenly in s
+    # and take the boundary's speed; the others are integrated
+    bj = np.full(len(t), -1) if motion.bjoint is None else motion.bjoint
+    ridden = near & (bj[:-1] >= 0) & (bj[1:] == bj[:-1])
+    k = np.flatnonzero(near & ~ridden)
     inside = (t[k, None] + f[None, :] * (t[k + 1] - t[k])[:, None]).ravel()
     s_in, sd_in, _ = motion.state(inside) if inside.size else (inside, inside, inside)
-    ts = np.concatenate([t, inside])
+    r = np.flatnonzero(ridden)
+    t_on = (t[r, None] + f[None, :] * (t[r + 1] - t[r])[:, None]).ravel()
+    s_on = (y[r, None, 0] + f[None, :] * (y[r + 1, 0] - y[r, 0])[:, None]).ravel()
+    j_on = np.repeat(bj[r].astype(int), per)
+    with np.errstate(divide='ignore'):
+        sd_on = pd.v_max[j_on] / np.abs(pd_dq(pd, s_on)[np.arange(len(s_on)), j_on])
+    ts = np.concatenate([t, inside, t_on])
     order = np.argsort(ts, kind='stable')
-    return np.column_stack([np.concatenate([y[:, 0], s_in]),
-                            np.concatenate([y[:, 1], sd_in])])[order]
+    return np.column_stack([np.concatenate([y[:, 0], s_in, s_on]),
+                            np.concatenate([y[:, 1], sd_in, sd_on])])[order]
 
 
 def _near_limits(pd, motion, points=8):

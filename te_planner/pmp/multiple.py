@@ -334,7 +334,7 @@ class _Problem:
         """Finite differences of R in every unknown (forward, or backward where a forward
         step makes a segment fail), all perturbed segments shot in one call."""
         base = self.arrays(Z)
-        J = sparse.lil_matrix((self.nz, self.nz))
+        entries = {}            # (row, column): value
         todo = list(range(self.nz))
         for sign in (1.0, -1.0):
             runs = [(c, sg) for c in todo for sg in self.moved_by(c)]
@@ -372,12 +372,14 @@ class _Problem:
                     rows = np.flatnonzero(self.row_junction == i)
                     for k, v in zip(rows, (r - R[rows]) / h):
                         if v != 0.0:
-                            J[k, c] = v
+                            entries[int(k), c] = v
                 if not good:
                     failed.append(c)
             todo = failed
             if not todo:
-                return J.tocsc()
+                rc = np.array(list(entries), dtype=int).reshape(-1, 2)
+                return sparse.csc_matrix((np.fromiter(entries.values(), float, len(entries)),
+                                          (rc[:, 0], rc[:, 1])), shape=(self.nz, self.nz))
         raise PmpFailure('a segment fails on both sides of the current iterate')
 
 

@@ -702,3 +702,108 @@ def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps
         out[i, 3] = sign * u_end
         out[i, 4] = l1e
         out[i, 5] = sign * l2e
+
+
+# Scalar forms of the path-dynamics formulas that multiple shooting's residual rows use at
+# one arrival (multiple.torque_bounds, interior_control, lam2_of_control): the same
+# operations in the same order as the array forms, sums in numpy's order (_np_sum), so
+# that the rows, and with them Newton's path, do not change with the form.
+
+@njit(cache=True, error_model='numpy')
+def _np_sum(x, lo, hi):
+    """x[lo:hi] summed as numpy sums a contiguous row: in order below 8 terms, else with
+    8 accumulators (numpy's pairwise_sum, which above 128 terms also halves the row: not
+    done here, no arm has that many joints, and a recursive compiled function is not
+    cached safely)."""
+    m = hi - lo
+    if m < 8:
+        r = 0.0
+        for i in range(lo, hi):
+            r += x[i]
+        return r
+    r0, r1, r2, r3 = x[lo], x[lo + 1], x[lo + 2], x[lo + 3]
+    r4, r5, r6, r7 = x[lo + 4], x[lo + 5], x[lo + 6], x[lo + 7]
+    i = lo + 8
+    end = hi - m % 8
+    while i < end:
+        r0 += x[i]
+        r1 += x[i + 1]
+        r2 += x[i + 2]
+        r3 += x[i + 3]
+        r4 += x[i + 4]
+        r5 += x[i + 5]
+        r6 += x[i + 6]
+        r7 += x[i + 7]
+        i += 8
+    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < hi:
+        r += x[i]
+        i += 1
+    return r
+
+
+@njit(cache=True, error_model='numpy')
+def _mbg(grid, coef, s, val):
+    """m, b, g at s into val (3n), as PathDynamics.evaluate."""
+    n = coef.shape[2] // 5
+    k = min(max(np.searchsorted(grid, s, side='right') - 1, 0), grid.shape[0] - 2)
+    d = s - grid[k]
+    for c in range(3 * n):
+        val[c] = coef[k, 0, c] + d * (coef[k, 1, c] + d * (coef[k, 2, c] + d * coef[k, 3, c]))
+
+
+@njit(cache=True, error_model='numpy')
+def torque_bounds_at(grid, coef, tau_lo, tau_hi, s, sd):
+    """(lowest, highest) sdd the torque limits allow at (s, sd): PathDynamics.u_bounds at
+    one state (nan if a term is nan, as numpy's max and min)."""
+    n = tau_lo.shape[0]
+    val = np.empty(3 * n)
+    _mbg(grid, coef, s, val)
+    x = sd * sd
+    lo, hi = -np.inf, np.inf
+    nan = False
+    for i in range(n):
+        m = val[i]
+        if m == 0.0:
+            continue
+        rest = val[n + i] * x + val[2 * n + i]
+        r_hi = (tau_hi[i] - rest) / m
+        r_lo = (tau_lo[i] - rest) / m
+        up, down = (r_hi, r_lo) if m > 0.0 else (r_lo, r_hi)
+        if up != up or down != down:
+            nan = True
+        hi = min(hi, up)
+        lo = max(lo, down)
+    if nan:
+        return np.nan, np.nan
+    return lo, hi
+
+
+@njit(cache=True, error_model='numpy')
+def interior_control_at(grid, coef, eps2, s, sd, lam2):
+    """The interior control at (s, sd) with costate lam2 (multiple.interior_control)."""
+    n = coef.shape[2] // 5
+    val = np.empty(3 * n)
+    _mbg(grid, coef, s, val)
+    mr = np.empty(n)
+    mm = np.empty(n)
+    x = sd * sd
+    for i in range(n):
+        mr[i] = val[i] * (val[n + i] * x + val[2 * n + i])
+        mm[i] = val[i] * val[i]
+    return -(lam2 / (2.0 * eps2) + _np_sum(mr, 0, n)) / _np_sum(mm, 0, n)
+
+
+@njit(cache=True, error_model='numpy')
+def lam2_of_control_at(grid, coef, eps2, s, sd, u):
+    """lam2 whose interior control at (s, sd) is u (multiple.lam2_of_control)."""
+    n = coef.shape[2] // 5
+    val = np.empty(3 * n)
+    _mbg(grid, coef, s, val)
+    mr = np.empty(n)
+    mm = np.empty(n)
+    x = sd * sd
+    for i in range(n):
+        mr[i] = val[i] * (val[n + i] * x + val[2 * n + i])
+        mm[i] = val[i] * val[i]
+    return -2.0 * eps2 * (_np_sum(mm, 0, n) * u + _np_sum(mr, 0, n))

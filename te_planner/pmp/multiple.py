@@ -497,7 +497,7 @@ def _arriving_control(pd, eps2, arr, u_b):
     """
     s, sd, lam2, u_a = arr[1], arr[2], arr[5], arr[3]
     lo, hi = torque_bounds(pd, s, sd)
-    u_i = float(interior_control(pd, eps2, np.array([s]), np.array([sd]), np.array([lam2]))[0])
+    u_i = K.interior_control_at(pd.s, pd.coef, eps2, float(s), float(sd), float(lam2))
     if lo <= u_i <= hi or not lo < hi:      # interior (u_a = u_i), or no admissible u
         return u_a
     d = u_b - lo if u_i < lo else hi - u_b
@@ -506,10 +506,8 @@ def _arriving_control(pd, eps2, arr, u_b):
 
 
 def torque_bounds(pd, s, sd):
-    """(lowest, highest) sdd the torque limits allow at (s, sd)."""
-    m, b, g = pd.evaluate(np.array([float(s)]))
-    lo, hi = pd.u_bounds(m, b, g, np.array([sd * sd]))
-    return float(lo[0]), float(hi[0])
+    """(lowest, highest) sdd the torque limits allow at (s, sd) (PathDynamics.u_bounds)."""
+    return K.torque_bounds_at(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, float(s), float(sd))
 
 
 def interior_control(pd, eps2, s, sd, lam2):
@@ -523,6 +521,8 @@ def interior_control(pd, eps2, s, sd, lam2):
 def lam2_of_control(pd, eps2, s, sd, u):
     """lam2 whose interior control (the unclipped minimiser of H) at (s, sd) is u; s, sd
     and u scalars or arrays of one shape."""
+    if np.ndim(s) == 0 and np.ndim(sd) == 0 and np.ndim(u) == 0:
+        return K.lam2_of_control_at(pd.s, pd.coef, eps2, float(s), float(sd), float(u))
     m, b, g = pd.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))
     x = np.atleast_1d(np.asarray(sd, dtype=float)) ** 2
     lam2 = -2.0 * eps2 * (np.sum(m * m, axis=1) * u

@@ -79,7 +79,7 @@ BAD_START = 4      # the optimal control at rest does not move forward
 VEL_CROSSED = 5    # crossed a joint velocity limit (vst mode 1)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def locate(grid, s, k, kmax):
     """Interval index of s on grid (at most kmax), searching from the hint k."""
     last = min(grid.shape[0] - 2, kmax)
@@ -117,19 +117,19 @@ def boundary(grid, coef, vst, j, s):
     return vst[j] / abs(dq), _boundary_slope(vst[j], dq, _column(coef, k, 4 * n + j, d))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _boundary_slope(v, dq, ddq):
     """dV/ds of a velocity boundary V = v / |dq|: -v sign(dq) ddq / dq^2."""
     sg = 1.0 if dq > 0.0 else -1.0
     return -v * sg * ddq / (dq * dq)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _column(coef, k, c, d):
     return coef[k, 0, c] + d * (coef[k, 1, c] + d * (coef[k, 2, c] + d * coef[k, 3, c]))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def control(grid, coef, tau_lo, tau_hi, vst, eps2, s, sd, lam2, k, kmax, val, der, tau):
     """
     Optimal control at (s, sd, lam2); fills val/der ([m, b, g] and s-derivatives), tau.
@@ -275,6 +275,13 @@ def rhs(grid, coef, tau_lo, tau_hi, vst, eps2, y, k, kmax, val, der, tau, dy):
     return u, arc, H, k, j
 
 
+# the right-hand side compiled into each RK4 stage, and the control law into rhs (numba's
+# inline='always'): calls between compiled functions pass a dozen arrays each, which cost
+# about a fifth of a shot's time (a Jacobian's shots 18 -> 14 us each on a Panda path, the
+# same results); inlining rhs everywhere took the first compile from 18 s to 2 minutes
+_rhs_inline = njit(cache=True, error_model='numpy', inline='always')(rhs.py_func)
+
+
 @njit(cache=True, error_model='numpy')
 def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1, k2, k3, k4, tmp,
          out):
@@ -282,13 +289,16 @@ def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1
     m = y.shape[0]
     for i in range(m):
         tmp[i] = y[i] + 0.5 * h * k1[i]
-    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der, tau, k2)
+    _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der,
+                                tau, k2)
     for i in range(m):
         tmp[i] = y[i] + 0.5 * h * k2[i]
-    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der, tau, k3)
+    _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der,
+                                tau, k3)
     for i in range(m):
         tmp[i] = y[i] + h * k3[i]
-    _, _, _, k, _ = rhs(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der, tau, k4)
+    _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der,
+                                tau, k4)
     for i in range(m):
         out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return k

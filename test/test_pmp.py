@@ -12,12 +12,14 @@ import math
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
 from te_planner.baseline import solve_time_optimal
 from te_planner.direct import solve_direct
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
+from te_planner.sampling import GridMotion
 from te_planner import pmp
 from te_planner.pmp import multiple, single
 
@@ -250,3 +252,26 @@ def test_forced_torque_arcs_and_a_warm_start_from_them(arm):
         again = [multiple.resolve(pd, f * eps2, s.restart) for s in sols]
         a, b2 = (x.duration + f * eps2 * x.energy for x in again)
         assert abs(b2 / a - 1) < 1e-9, (f, a, b2)
+
+
+def test_the_seed_between_its_grid_points_never_falls_to_rest():
+    """Multiple shooting's junctions between the seed's grid points take sd from a cubic
+    spline through the grid motion's x = sd^2; where x changes fast (a random walk's sharp
+    turns) that spline went below zero, and a junction there started at rest (sd 1e-6):
+    its segment stopped at once, and every refinement failed. There the seed is the grid
+    motion's own (x linear in s, u its interval's); elsewhere the spline is kept."""
+    s = np.linspace(0.0, 1.0, 11)
+    x = np.array([0.0, 0.4, 0.5, 0.6, 2.0, 0.3, 0.02, 0.5, 0.6, 0.5, 0.0])
+    seed = multiple._Seed(GridMotion(s, x), [])
+    spline = CubicSpline(s, x)
+    fine = np.linspace(0.0, 1.0, 2001)[1:-1]
+    assert np.min(spline(fine)) < 0.0               # the spline alone dips below rest
+    k = np.clip(np.searchsorted(s, fine, side='right') - 1, 0, len(s) - 2)
+    low = np.minimum(x[k], x[k + 1])
+    assert np.all(seed.sd(fine) ** 2 >= 0.5 * low - 1e-12)
+    # the intervals where the spline keeps above half the lower node are the spline's
+    kept = ~seed.linear[k]
+    assert np.any(kept) and np.any(~kept)
+    np.testing.assert_array_equal(seed.sd(fine[kept]), np.sqrt(spline(fine[kept])))
+    np.testing.assert_array_equal(seed.u(fine[kept]), 0.5 * spline(fine[kept], 1))
+    np.testing.assert_array_equal(seed.u(fine[~kept]), GridMotion(s, x).a[k[~kept]])

@@ -171,3 +171,18 @@ def test_random_walk_planned_by_pmp_against_direct(arm):
     assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit)
     _check_smooth_samples(arm, r)
+
+
+@pytest.mark.parametrize('k, seed, eps', [(60, 1, 0.1), (30, 3, 0.03)])
+def test_a_singular_point_passed_on_interior_arcs_is_not_cut(arm, k, seed, eps):
+    """A zero-inertia point the 150-interval seed passes near its speed there, but which
+    the optimum passes below: the pieces shot to and from it on its singular slope, with
+    interior arcs on both sides, met every condition the cut was checked by (the costate
+    jump was positive) and were planned 1.1e-3 (60 waypoints) and 1.2e-5 (30) above the
+    optimum. A cut holds only where the motion rides a torque limit next to the point."""
+    w = np.cumsum(np.random.default_rng(seed).uniform(-1.0, 1.0, (k, 2)) * 0.05, axis=0)
+    r = Planner(arm).plan(arm.joint_names, w, eps, 'pmp', PlannerSettings(planning_timeout=60))
+    assert r.success and r.method == 'pmp', r.message
+    costs, limit, order = direct_converged(arm, w, eps ** 2, grids=(1000, 2000, 4000))
+    assert order > 1.5, (costs, order)
+    assert abs(r.cost / limit - 1) < 5e-6, (r.cost, costs, limit, r.message)

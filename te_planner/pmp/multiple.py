@@ -73,7 +73,17 @@ CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit fall
 
 
 class _Seed:
-    """A grid motion as a smooth guess: sd(s), u(s) and its velocity arcs."""
+    """
+    A grid motion as a smooth guess: sd(s), u(s) and its velocity arcs.
+
+    x = sd^2 is a cubic spline through the grid's x, except in the intervals where that
+    spline dips below OVERSHOOT of the smaller of the interval's two values (where x
+    changes fast, as at a random walk's sharp turns, it went below zero, and a junction
+    there started from rest): there x is the grid motion's own, linear in s, and u its
+    interval's constant sdd.
+    """
+
+    OVERSHOOT = 0.5
 
     def __init__(self, guess, arcs):
         self.guess = guess
@@ -81,13 +91,43 @@ class _Seed:
         self.fit = CubicSpline(guess.s, guess.x)
         self.arcs = arcs
         self.u_scale = float(np.max(np.abs(guess.a))) + 1e-9
+        # the spline's lowest value in each interval, at its end points or its minimum
+        c = self.fit.c                  # (4, N): x = c0 d^3 + c1 d^2 + c2 d + c3
+        width = np.diff(guess.s)
+        low = np.minimum(guess.x[:-1], guess.x[1:])
+        with np.errstate(divide='ignore', invalid='ignore'):
+            disc = c[1] ** 2 - 3.0 * c[0] * c[2]
+            roots = [(-c[1] + sg * np.sqrt(np.maximum(disc, 0.0))) / (3.0 * c[0])
+                     for sg in (1.0, -1.0)]
+            roots.append(-c[2] / (2.0 * c[1]))         # where c0 = 0
+        lowest = low.copy()
+        for d in roots:
+            inside = np.isfinite(d) & (d > 0.0) & (d < width)
+            d = np.where(inside, d, 0.0)
+            value = ((c[0] * d + c[1]) * d + c[2]) * d + c[3]
+            lowest = np.where(inside, np.minimum(lowest, value), lowest)
+        self.linear = lowest < self.OVERSHOOT * low
+
+    def _linear_at(self, s):
+        """Whether each s is in an interval where x is the grid motion's (see above), and
+        that interval."""
+        k = np.clip(np.searchsorted(self.guess.s, s, side='right') - 1, 0,
+                    len(self.guess.s) - 2)
+        return self.linear[k], k
 
     def sd(self, s):
-        sd = np.sqrt(np.maximum(self.fit(s), 1e-12))
+        x = self.fit(s)
+        on, k = self._linear_at(s)
+        if np.any(on):
+            x = np.where(on, np.interp(s, self.guess.s, self.guess.x), x)
+        sd = np.sqrt(np.maximum(x, 1e-12))
         return float(sd) if np.ndim(s) == 0 else sd
 
     def u(self, s):
         u = 0.5 * self.fit(s, 1)
+        on, k = self._linear_at(s)
+        if np.any(on):
+            u = np.where(on, self.guess.a[k], u)
         return float(u) if np.ndim(s) == 0 else u
 
     def arc_at(self, s):
@@ -1016,9 +1056,16 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
             # at the entry of a velocity boundary
             if left - Z[0] < -1e-9 * (abs(left) + abs(Z[0])):
                 raise _NotThrough(k - 1)
+            # and it passes the point on the singular slope only where it rides the torque
+            # limit next to it on one side at least: with interior arcs on both sides the
+            # pieces' ends on the slope are two more constraints, and the jump their sum
+            # (the built-in arm's 60-waypoint walk, seed 1, at eps = 0.1 was planned through
+            # such a cut 1.1e-3 above the optimum, which passes below the point)
+            if left_arc not in (K.UPPER, K.LOWER) and pparts[0][4][0] not in (K.UPPER, K.LOWER):
+                raise _NotThrough(k - 1)
             if start[0] > sides[k - 1][0]:
                 parts.append(_bridge(pd, eps2, singular[k - 1], sides[k - 1][0], start[0]))
-        left = Z[-1]
+        left, left_arc = Z[-1], pparts[-1][4][-1]
         parts += pparts
         hmax, merit = max(hmax, phmax), max(merit, pmerit)
         shots, M = shots + prob.shots, M + prob.M

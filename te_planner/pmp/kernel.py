@@ -790,8 +790,8 @@ def torque_bounds_at(grid, coef, tau_lo, tau_hi, s, sd):
 
 
 @njit(cache=True, error_model='numpy')
-def interior_control_at(grid, coef, eps2, s, sd, lam2):
-    """The interior control at (s, sd) with costate lam2 (multiple.interior_control)."""
+def _inertia_sums(grid, coef, s, sd):
+    """(|m|^2, m . (b sd^2 + g)) at (s, sd), summed in numpy's order (_np_sum)."""
     n = coef.shape[2] // 5
     val = np.empty(3 * n)
     _mbg(grid, coef, s, val)
@@ -801,19 +801,18 @@ def interior_control_at(grid, coef, eps2, s, sd, lam2):
     for i in range(n):
         mr[i] = val[i] * (val[n + i] * x + val[2 * n + i])
         mm[i] = val[i] * val[i]
-    return -(lam2 / (2.0 * eps2) + _np_sum(mr, 0, n)) / _np_sum(mm, 0, n)
+    return _np_sum(mm, 0, n), _np_sum(mr, 0, n)
+
+
+@njit(cache=True, error_model='numpy')
+def interior_control_at(grid, coef, eps2, s, sd, lam2):
+    """The interior control at (s, sd) with costate lam2 (multiple.interior_control)."""
+    mm, mr = _inertia_sums(grid, coef, s, sd)
+    return -(lam2 / (2.0 * eps2) + mr) / mm
 
 
 @njit(cache=True, error_model='numpy')
 def lam2_of_control_at(grid, coef, eps2, s, sd, u):
     """lam2 whose interior control at (s, sd) is u (multiple.lam2_of_control)."""
-    n = coef.shape[2] // 5
-    val = np.empty(3 * n)
-    _mbg(grid, coef, s, val)
-    mr = np.empty(n)
-    mm = np.empty(n)
-    x = sd * sd
-    for i in range(n):
-        mr[i] = val[i] * (val[n + i] * x + val[2 * n + i])
-        mm[i] = val[i] * val[i]
-    return -2.0 * eps2 * (_np_sum(mm, 0, n) * u + _np_sum(mr, 0, n))
+    mm, mr = _inertia_sums(grid, coef, s, sd)
+    return -2.0 * eps2 * (mm * u + mr)

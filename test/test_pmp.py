@@ -275,3 +275,17 @@ def test_the_seed_between_its_grid_points_never_falls_to_rest():
     np.testing.assert_array_equal(seed.sd(fine[kept]), np.sqrt(spline(fine[kept])))
     np.testing.assert_array_equal(seed.u(fine[kept]), 0.5 * spline(fine[kept], 1))
     np.testing.assert_array_equal(seed.u(fine[~kept]), GridMotion(s, x).a[k[~kept]])
+
+
+def test_motion_between_nodes_without_velocity_limits(arm):
+    """Path dynamics without velocity limits (v_max None): the motion between nodes is the
+    nodes alone, also where the nodes are marked as riding a boundary (the speed of a
+    ridden interval comes from its joint's limit, and there is none)."""
+    path = JointPath(ARM_PATHS['bend'])
+    pd = compute_path_dynamics(arm, path, path.grid(50), velocity_limits=False)
+    assert pd.v_max is None
+    y = np.column_stack([np.linspace(0.0, pd.length, 5), np.full(5, 0.3), np.zeros((5, 3))])
+    motion = pmp.common.ShotMotion(t=np.arange(5.0), y=y, dy=np.zeros((5, 5)), u=np.zeros(5),
+                                   arc=np.zeros(5, dtype=int), H=np.zeros(5), pd=pd,
+                                   eps2=0.01, bjoint=np.zeros(5, dtype=int))
+    np.testing.assert_array_equal(pmp.common.between_nodes(motion, pd), y[:, :2])

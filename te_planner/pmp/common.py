@@ -360,12 +360,14 @@ def between_nodes(motion, pd, per=BETWEEN):
     k = np.flatnonzero(near & ~ridden)
     inside = (t[k, None] + f[None, :] * (t[k + 1] - t[k])[:, None]).ravel()
     s_in, sd_in, _ = motion.state(inside) if inside.size else (inside, inside, inside)
-    r = np.flatnonzero(ridden)
+    r = np.flatnonzero(ridden)     # none without velocity limits (_near_limits)
     t_on = (t[r, None] + f[None, :] * (t[r + 1] - t[r])[:, None]).ravel()
     s_on = (y[r, None, 0] + f[None, :] * (y[r + 1, 0] - y[r, 0])[:, None]).ravel()
-    j_on = np.repeat(bj[r].astype(int), per)
-    with np.errstate(divide='ignore'):
-        sd_on = pd.v_max[j_on] / np.abs(pd_dq(pd, s_on)[np.arange(len(s_on)), j_on])
+    sd_on = s_on.copy()
+    if r.size:
+        j_on = np.repeat(bj[r].astype(int), per)
+        with np.errstate(divide='ignore'):
+            sd_on = pd.v_max[j_on] / np.abs(pd_dq(pd, s_on)[np.arange(len(s_on)), j_on])
     ts = np.concatenate([t, inside, t_on])
     order = np.argsort(ts, kind='stable')
     return np.column_stack([np.concatenate([y[:, 0], s_in, s_on]),

@@ -111,7 +111,7 @@ def velocity_margin(grid, coef, vst, s, sd, k):
 def boundary(grid, coef, vst, j, s):
     """Joint j's velocity boundary V_j(s) = v_j / |dq_j(s)| and dV_j/ds at s."""
     n = coef.shape[2] // 5
-    k = min(max(np.searchsorted(grid, s, side='right') - 1, 0), grid.shape[0] - 2)
+    k = _interval(grid, s)
     d = s - grid[k]
     dq = _column(coef, k, 3 * n + j, d)
     return vst[j] / abs(dq), _boundary_slope(vst[j], dq, _column(coef, k, 4 * n + j, d))
@@ -122,6 +122,12 @@ def _boundary_slope(v, dq, ddq):
     """dV/ds of a velocity boundary V = v / |dq|: -v sign(dq) ddq / dq^2."""
     sg = 1.0 if dq > 0.0 else -1.0
     return -v * sg * ddq / (dq * dq)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _interval(grid, s):
+    """The grid interval holding s, as PathDynamics.interval finds it."""
+    return min(max(np.searchsorted(grid, s, side='right') - 1, 0), grid.shape[0] - 2)
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -756,10 +762,10 @@ def _np_sum(x, lo, hi):
 def _mbg(grid, coef, s, val):
     """m, b, g at s into val (3n), as PathDynamics.evaluate."""
     n = coef.shape[2] // 5
-    k = min(max(np.searchsorted(grid, s, side='right') - 1, 0), grid.shape[0] - 2)
+    k = _interval(grid, s)
     d = s - grid[k]
     for c in range(3 * n):
-        val[c] = coef[k, 0, c] + d * (coef[k, 1, c] + d * (coef[k, 2, c] + d * coef[k, 3, c]))
+        val[c] = _column(coef, k, c, d)
 
 
 @njit(cache=True, error_model='numpy')

@@ -69,7 +69,7 @@ def shoot(pd, eps2, t_guess, n_steps, deadline, tol, lam1_guess=None):
     shooter = _Shooter(pd, eps2, lam2, dt, max_steps=int(60 * t_guess / dt) + 100,
                        deadline=deadline)
     a, b = bracket(shooter.miss, lam1_guess, 0.1 * abs(lam1_guess) + 1e-12)
-    lam1 = brentq(shooter.miss, a, b, xtol=1e-7 * max(1.0, abs(a)), rtol=1e-7, maxiter=200) \
+    lam1 = brentq(shooter.miss, a, b, xtol=1e-6 * max(1.0, abs(a)), rtol=1e-6, maxiter=200) \
         if a != b else a
     t_f = shooter.run(lam1)[0][2]
     slope = shooter.slope(lam1)

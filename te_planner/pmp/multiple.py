@@ -878,9 +878,9 @@ def _end_lam1(prob, Z, col, seg, sd_target):
 def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     """
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
-    arrivals, merit). A given J serves the first step; with chord, every step while the
-    merit falls by at least CHORD_RATE a step (a Jacobian costs two shots of each segment
-    per unknown). Where an entry or exit heads for a fixed or boundary junction next to
+    arrivals, merit). A given J serves the first step, and every Jacobian the next steps
+    while the merit falls by at least CHORD_RATE a step (a Jacobian costs two shots of
+    each segment per unknown, a step about one): max_iter bounds the Jacobians. Where an entry or exit heads for a fixed or boundary junction next to
     it (it would meet it within DROP_ROOM of the step), that junction is removed, its two
     segments made one, and so are an arc's entry and exit that head for each other, and
     the exit and entry of a dip between two arcs of one joint (the problem returned is
@@ -889,18 +889,20 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     R, out = prob.residual(Z)
     if R is None:
         raise PmpFailure('a segment of the starting guess does not reach its end')
-    last = None
-    for it in range(max_iter):
+    last, jacobians = None, 0
+    # steps on a kept Jacobian follow a fall of the merit by CHORD_RATE at least: a few
+    # between two new ones at most, so 3 max_iter steps is no bound in practice
+    for it in range(3 * max_iter):
         merit = float(np.max(np.abs(R / rscale)))
         if merit < tol:
             return prob, Z, zscale, rscale, J, out, merit
-        stale = J is not None and (it == 0 or (chord and merit < CHORD_RATE * last))
+        stale = J is not None and (it == 0 or merit < CHORD_RATE * last)
         last = merit
-        if not stale:
-            J = prob.jacobian(Z, out, R, zscale)
-        step = _descent(prob, Z, R, J, rscale, not chord)
-        if step is None and stale:           # the kept Jacobian no longer serves: a new one
-            J = prob.jacobian(Z, out, R, zscale)
+        step = _descent(prob, Z, R, J, rscale, not chord) if stale else None
+        if step is None:          # no Jacobian yet, or the kept one no longer serves
+            if jacobians == max_iter:
+                break
+            J, jacobians = prob.jacobian(Z, out, R, zscale), jacobians + 1
             step = _descent(prob, Z, R, J, rscale, not chord)
         if isinstance(step, _Remove):
             new, keep = prob.without(*step)
@@ -979,9 +981,17 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     convergence each forced segment's multiplier is checked (the interior control beyond
     the bound); where it is not, that segment is solved again unforced.
     """
-    # the seed's touches (arcs of one node) are left out: an arc is added where the motion
-    # without them breaks the limit
-    arcs = [(a, b, j) for a, b, j in arcs if b > a]
+    # a touch of the seed (an arc of one node) is where a short ride of the limit is, shorter
+    # than a seed interval, or none: it is given the arc _piece would add where the motion
+    # breaks that limit (_new_arc: a seed interval either side), so that it is not solved
+    # once without it first; where the optimum does not ride it, Newton takes its entry and
+    # exit to each other and removes them (_descent)
+    h = float(np.max(np.diff(guess.s)))
+    ridden = [(a, b, j) for a, b, j in arcs if b > a]
+    for a, b, j in arcs:
+        if b == a:
+            ridden.append(_new_arc(ridden, a, j, h))
+    arcs = _merged(ridden)
     singular = list(singular)
     runs = torque_runs(pd, guess) if torque else None
     if torque and not runs:

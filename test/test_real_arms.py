@@ -379,6 +379,40 @@ def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     assert abs(J / limit - 1) < 2e-6, (J, costs, limit)
 
 
+def test_a_touch_of_the_seed_is_ridden_from_the_first_solve(panda, monkeypatch):
+    """
+    At eps^2 = 1e-2 the 150-interval seed of the Panda's sine path touches the sixth
+    joint's velocity limit at one grid point (s = 5.17); the optimum rides it for 0.09.
+    Multiple shooting takes the touch as an arc from the start: one Newton solve, the
+    same optimum as with the arc added after a solve without it broke the limit.
+    """
+    names = panda.joint_names[:7]
+    sub = panda.subset(names)
+    path = JointPath(panda_sine_waypoints(sub))
+    pd = compute_path_dynamics(sub, path, path.grid(1000))
+    eps2 = 1e-2
+    guess = _seed(pd, eps2)
+    arcs = seed_arcs(pd, guess)
+    touches = [(a, j) for a, b, j in arcs if b == a]
+    assert [j for _, j in touches] == [5] and abs(touches[0][0] - 5.167) < 0.01
+    solves = []
+    solve_arcs = multiple._solve_arcs
+    monkeypatch.setattr(multiple, '_solve_arcs',
+                        lambda *a, **k: solves.append(a[3]) or solve_arcs(*a, **k))
+    sol = multiple.solve(pd, eps2, guess, arcs)
+    assert len(solves) == 1 and any(j == 5 and a < 5.167 < b for a, b, j in solves[0])
+    ridden = [(a, b) for name, a, b, j in sol.arcs() if name == 'velocity' and j == 5]
+    assert len(ridden) == 1 and 0.05 < ridden[0][1] - ridden[0][0] < 0.2, sol.arcs()
+    assert velocity_excess(pd, sol.motion, 1e-6) is None
+    # without the touch: a first solve breaks that limit there, and the second, with the
+    # arc added, reaches the same optimum
+    solves.clear()
+    again = multiple.solve(pd, eps2, guess, [a for a in arcs if a[1] > a[0]])
+    assert len(solves) == 2
+    assert again.duration + eps2 * again.energy == pytest.approx(
+        sol.duration + eps2 * sol.energy, rel=1e-9)
+
+
 @pytest.mark.parametrize('name, eps2', [('bend', 1e-3), ('bend', 1e-4), ('s_curve', 1e-2),
                                          ('s_curve', 1e-3)])
 def test_active_velocity_limit_against_direct(arm, name, eps2):

@@ -982,15 +982,15 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     the bound); where it is not, that segment is solved again unforced.
     """
     # a touch of the seed (an arc of one node) is where a short ride of the limit is, shorter
-    # than a seed interval, or none: it is given the arc _piece would add where the motion
-    # breaks that limit (_new_arc: a seed interval either side), so that it is not solved
-    # once without it first; where the optimum does not ride it, Newton takes its entry and
-    # exit to each other and removes them (_descent)
+    # than the seed resolves, or none: it starts as an arc of half a seed interval either
+    # side (_new_arc), so that it is not solved once without it first (a solve that breaks
+    # the limit there, after which _piece adds the arc); where the optimum does not ride
+    # it, Newton takes its entry and exit to each other and removes them (_descent)
     h = float(np.max(np.diff(guess.s)))
     ridden = [(a, b, j) for a, b, j in arcs if b > a]
     for a, b, j in arcs:
         if b == a:
-            ridden.append(_new_arc(ridden, a, j, h))
+            ridden.append(_new_arc(ridden, a, j, 0.5 * h))
     arcs = _merged(ridden)
     singular = list(singular)
     runs = torque_runs(pd, guess) if torque else None

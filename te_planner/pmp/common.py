@@ -108,14 +108,13 @@ class PmpSolution:
         bj = self.motion.bjoint if self.motion.bjoint is not None else np.full(len(arc), -1)
         bj = np.where(bj >= 0, bj, -1)          # forced or not, an arc is one arc
         s = self.motion.y[:, 0]
-        out = []
-        start = 0
-        for i in range(1, len(arc) + 1):
-            if i == len(arc) or arc[i] != arc[start] or bj[i] != bj[start]:
-                out.append((ARC_NAMES.get(int(arc[start]), 'inadmissible'), float(s[start]),
-                            float(s[min(i, len(arc) - 1)]), int(bj[start])))
-                start = i
-        return out
+        # the runs of nodes with one arc and one boundary joint: each from its first node to
+        # the next run's first (the last to the last node)
+        starts = np.flatnonzero(np.concatenate(
+            [[True], (arc[1:] != arc[:-1]) | (bj[1:] != bj[:-1])]))
+        ends = np.append(starts[1:], len(arc) - 1)
+        return [(ARC_NAMES.get(int(arc[a]), 'inadmissible'), float(s[a]), float(s[b]),
+                 int(bj[a])) for a, b in zip(starts, ends)]
 
 
 def initial_costate(pd, eps2):
@@ -384,13 +383,21 @@ def _near_limits(pd, motion, points=8):
     dq, ddq = pd_dq(pd, s), pd_dq(pd, s, 2)
     v = dq * sd[:, None] / pd.v_max
     a = (ddq * (sd * sd)[:, None] + dq * u[:, None]) / pd.v_max
-    h = np.diff(motion.t)[:, None, None]
+    dt = np.diff(motion.t)
+    # the cubic is within max(|v0|, |v1|) + 4/27 h (|a0| + |a1|) (h00 + h01 = 1, both >= 0;
+    # |h10|, |h11| <= 4/27): only the intervals where that bound comes near are evaluated
+    bound = np.max(np.maximum(np.abs(v[:-1]), np.abs(v[1:])) +
+                   (4.0 / 27.0) * dt[:, None] * (np.abs(a[:-1]) + np.abs(a[1:])), axis=1)
+    near = (bound >= 1.0 - NEAR) & (dt > 0.0)
+    k = np.flatnonzero(near)
+    h = dt[k, None, None]
     x = (np.arange(1, points + 1) / (points + 1))[None, :, None]
     h00, h10 = 2 * x ** 3 - 3 * x ** 2 + 1, x ** 3 - 2 * x ** 2 + x
     h01, h11 = -2 * x ** 3 + 3 * x ** 2, x ** 3 - x ** 2
-    cubic = (h00 * v[:-1, None] + h10 * h * a[:-1, None] + h01 * v[1:, None] +
-             h11 * h * a[1:, None])
-    return (np.max(np.abs(cubic), axis=(1, 2)) >= 1.0 - NEAR) & (np.diff(motion.t) > 0.0)
+    cubic = (h00 * v[k, None] + h10 * h * a[k, None] + h01 * v[k + 1, None] +
+             h11 * h * a[k + 1, None])
+    near[k] = np.max(np.abs(cubic), axis=(1, 2), initial=0.0) >= 1.0 - NEAR
+    return near
 
 
 def velocity_excesses(pd, y, tol):

@@ -315,7 +315,7 @@ class _Base:
     def velocity_limited(self):
         """Whether the TOPP-RA motion reaches a velocity limit. It is pointwise the fastest
         feasible one, so where it stays below every limit, so does the optimum."""
-        return bool(pmp.seed_arcs(self.pd_e, self.topp))
+        return pmp.reaches_velocity_limit(self.pd_e, self.topp)
 
 
 @dataclass

@@ -17,11 +17,12 @@ principle. One module per strategy, one list that tries them in turn:
 import numpy as np
 
 from .common import (ARC_NAMES, PlanningTimeout, PmpFailure, PmpSolution, ShotMotion,
-                     initial_costate, seed_arcs)
+                     initial_costate, reaches_velocity_limit, seed_arcs)
 from .ladder import RUNGS, Problem, solve
 
 __all__ = ['ARC_NAMES', 'PlanningTimeout', 'PmpFailure', 'PmpSolution', 'Problem', 'RUNGS',
-           'ShotMotion', 'initial_costate', 'seed_arcs', 'solve', 'warm_up']
+           'ShotMotion', 'initial_costate', 'reaches_velocity_limit', 'seed_arcs', 'solve',
+           'warm_up']
 
 
 def warm_up():

@@ -420,6 +420,20 @@ def velocity_excesses(pd, y, tol):
     return [(s_k, j) for _, s_k, j in sorted(runs, reverse=True)]
 
 
+def _node_ratios(pd, guess):
+    """|q'(s)| sd / v_max (K, n) at the grid motion's nodes."""
+    with np.errstate(divide='ignore'):
+        return np.sqrt(guess.x)[:, None] * np.abs(pd_dq(pd, guess.s)) / \
+            pd.velocity_state()[None, :pd.n]
+
+
+def reaches_velocity_limit(pd, guess, margin=1e-3):
+    """Whether the grid motion comes within margin of a velocity limit at a node: whether
+    seed_arcs finds an arc (its runs start at such nodes)."""
+    return pd.v_max is not None and hasattr(guess, 'x') and \
+        bool(np.any(_node_ratios(pd, guess) >= 1.0 - margin))
+
+
 def seed_arcs(pd, guess, margin=1e-3):
     """
     Velocity boundary arcs of a grid motion: [(s_first, s_last, joint)], one per run of
@@ -432,9 +446,7 @@ def seed_arcs(pd, guess, margin=1e-3):
     if pd.v_max is None or not hasattr(guess, 'x'):
         return []
     v = pd.velocity_state()[None, :pd.n]
-    dq = np.abs(pd_dq(pd, guess.s))
-    with np.errstate(divide='ignore'):
-        ratio = np.sqrt(guess.x)[:, None] * dq / v
+    ratio = _node_ratios(pd, guess)
     joint = np.argmax(ratio, axis=1)
     riding = np.max(ratio, axis=1) >= 1.0 - margin
     # the largest ratio inside each interval, and its joint

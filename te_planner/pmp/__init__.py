@@ -51,3 +51,5 @@ def warm_up():
     except PmpFailure:
         pass
     K.boundary(pd.s, pd.coef, pd.velocity_state(), 0, 0.5)
+    K.exit_chain(pd.s, pd.coef, pd.breaks, pd.tau_lo, pd.tau_hi, pd.velocity_state(), 0.25, 0,
+                 0.25, -1.0, np.array([0.5, 0.75]), 0.01, 1000, True, np.empty((2, 6)))

@@ -720,6 +720,39 @@ def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps
         out[i, 5] = sign * l2e
 
 
+
+@njit(cache=True, error_model='numpy')
+def exit_chain(grid, coef, breaks, tau_lo, tau_hi, vst, eps2, joint, s_x, lam2, targets, dt,
+               max_steps, soft, out):
+    """
+    The segment leaving joint's velocity boundary at s_x (SEG_EXIT, costate lam2) to each
+    of targets (increasing) in turn, each shot from where the one before ended: out[k] as
+    segments' rows (status, s_end, sd_end, u_end, lam1_end, lam2_end). The rows after one
+    that does not arrive moving are copies of it.
+    """
+    dummy_t = np.empty(1)
+    dummy_y = np.empty((1, 5))
+    dummy_i = np.empty(1, dtype=np.int64)
+    v, ss, sd, l1, l2 = segment_start(grid, coef, tau_lo, tau_hi, vst, eps2, SEG_EXIT, joint,
+                                      s_x, s_x, lam2, 0.0, soft)
+    m = targets.shape[0]
+    for k in range(m):
+        res = shoot(grid, coef, tau_lo, tau_hi, v, eps2, targets[k], breaks, ss, sd, l1, l2,
+                    dt, max_steps, False, dummy_t, dummy_y, dummy_y, dummy_t, dummy_i, dummy_t)
+        status, _, _, s_end, sd_end, u_end, _, _, l1e, l2e = res
+        out[k, 0] = status
+        out[k, 1] = s_end
+        out[k, 2] = sd_end
+        out[k, 3] = u_end
+        out[k, 4] = l1e
+        out[k, 5] = l2e
+        if status != PASSED_END or not sd_end > 0.0:
+            for r in range(k + 1, m):
+                for c in range(6):
+                    out[r, c] = out[k, c]
+            break
+        ss, sd, l1, l2 = s_end, sd_end, l1e, l2e
+
 # Scalar forms of the path-dynamics formulas that multiple shooting's residual rows use at
 # one arrival (multiple.torque_bounds, interior_control, lam2_of_control): the same
 # operations in the same order as the array forms, sums in numpy's order (_np_sum), so

@@ -242,6 +242,19 @@ class _Problem:
         self.shots += len(out)
         return out
 
+    def exit_chain(self, joint, s_x, lam2, targets):
+        """Arrival rows of the motion leaving joint's boundary at s_x (costate lam2) at each
+        of targets (increasing), in one shot cut there (kernel.exit_chain)."""
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise PlanningTimeout('planning_timeout reached during multiple shooting')
+        out = np.empty((len(targets), 6))
+        pd = self.pd
+        K.exit_chain(pd.s, pd.coef, pd.breaks, pd.tau_lo, pd.tau_hi, self.vst, self.eps2,
+                     int(joint), float(s_x), float(lam2), np.asarray(targets, float), self.dt,
+                     self.max_steps, True, out)
+        self.shots += len(out)
+        return out
+
     @staticmethod
     def reached(out):
         """Which arrival rows reached their end moving (finite, sd > 0)."""
@@ -824,7 +837,7 @@ def _corner_margin(prob, j_a, j_b, s_x, far):
     """
     The interior motion leaving joint j_a's boundary at s_x (lam2 the exit's: its interior
     control is the boundary's), compared with joint j_b's boundary at CORNER_POINTS
-    points up to far: (largest sd / V_b - 1 and where, both at the vertex of a parabola
+    points up to far (one shot, cut at each: _Problem.exit_chain): (largest sd / V_b - 1 and where, both at the vertex of a parabola
     through the largest point and its neighbours, lam2 at the exit); nan where no point
     is reached.
     """
@@ -833,9 +846,7 @@ def _corner_margin(prob, j_a, j_b, s_x, far):
     lam2 = lam2_of_control(pd, prob.eps2, s_x, V, dV * V)
     n = CORNER_POINTS
     at = s_x + (far - s_x) * np.arange(1, n + 1) / n
-    out = prob.shoot((np.full(n, K.SEG_EXIT, np.int64), np.zeros(n, np.bool_),
-                      np.full(n, j_a, np.int64), np.full(n, s_x), np.full(n, s_x),
-                      np.full(n, lam2), np.zeros(n), at))
+    out = prob.exit_chain(j_a, s_x, lam2, at)
     Vb = np.array([K.boundary(pd.s, pd.coef, prob.vst, j_b, x)[0] for x in at])
     margin = np.where(prob.reached(out), out[:, 2] / Vb - 1.0, np.nan)
     if np.all(np.isnan(margin)):

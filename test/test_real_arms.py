@@ -379,6 +379,47 @@ def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     assert abs(J / limit - 1) < 2e-6, (J, costs, limit)
 
 
+def test_an_end_segment_on_a_torque_limit_leaves_its_lam1_to_newton(ur5, monkeypatch):
+    """
+    At eps^2 = 1e-5 the UR5's 5-waypoint sine path ends on a torque limit: the segment
+    from rest at the end arrives at its junction at the same speed, 0.2 % below the
+    150-interval seed's, whatever its lam1. Multiple shooting on that seed takes the
+    first lam1 tried and lets Newton find it (it used to fail there and go to the
+    400-interval seed): the optimum the finer seed gives, and the converged direct one.
+    """
+    sub = ur5.subset(ur5.joint_names)
+    w = panda_sine_waypoints(sub, 5)
+    path = JointPath(w)
+    pd = compute_path_dynamics(sub, path, path.grid(1000))
+    eps2 = 1e-5
+    guess = _seed(pd, eps2)
+    arcs = seed_arcs(pd, guess)
+    flat = []
+    end_lam1 = multiple._end_lam1
+
+    def recorded(prob, Z, col, seg, sd_target):
+        one = tuple(v[seg:seg + 1].copy() for v in prob.arrays(Z))
+        speeds = set()
+        for x in (0.5, 1.0, 4.0):
+            one[6][0] = x * 2.0 * prob.lam2_T / (prob.dt * prob.max_steps / 3.0)
+            speeds.add(float(prob.shoot(one, soft=False)[0][2]))
+        if seg and len(speeds) == 1:
+            flat.append(speeds.pop() / sd_target - 1.0)
+        return end_lam1(prob, Z, col, seg, sd_target)
+    monkeypatch.setattr(multiple, '_end_lam1', recorded)
+    sol = multiple.solve(pd, eps2, guess, arcs, singular=multiple.singular_points(pd, guess))
+    assert flat and -5e-3 < flat[0] < 0.0, flat
+    J = sol.duration + eps2 * sol.energy
+    fine = solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, 400))
+    other = multiple.solve(pd, eps2, fine, seed_arcs(pd, fine),
+                           singular=multiple.singular_points(pd, fine))
+    # 7e-9 apart: the torque-limit arc from rest ends at s = 0.0261 and 0.0255, where the
+    # interior control leaves the limit nearly tangentially (the cost barely depends on it)
+    assert J == pytest.approx(other.duration + eps2 * other.energy, rel=1e-7)
+    costs, limit, _ = direct_converged(sub, w, eps2, (1000, 2000, 4000))
+    assert abs(J / limit - 1) < 2e-5, (J, costs, limit)
+
+
 def test_a_touch_of_the_seed_is_ridden_from_the_first_solve(panda, monkeypatch):
     """
     At eps^2 = 1e-2 the 150-interval seed of the Panda's sine path touches the sixth

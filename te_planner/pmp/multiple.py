@@ -69,6 +69,7 @@ END_GRADING = (0.5, 0.25, 0.125)   # junctions at these fractions of the last se
                                    # length from a piece's end at a singular point
 CORNER_POINTS = 16        # points at which a corner's interior motion is compared with the
 CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
+FLAT_TRIES = 3            # equal arrivals in a row that make an end segment's lam1 free
 CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
 
 
@@ -837,9 +838,9 @@ def _corner_margin(prob, j_a, j_b, s_x, far):
     """
     The interior motion leaving joint j_a's boundary at s_x (lam2 the exit's: its interior
     control is the boundary's), compared with joint j_b's boundary at CORNER_POINTS
-    points up to far (one shot, cut at each: _Problem.exit_chain): (largest sd / V_b - 1 and where, both at the vertex of a parabola
-    through the largest point and its neighbours, lam2 at the exit); nan where no point
-    is reached.
+    points up to far (one shot, cut at each: _Problem.exit_chain): (largest sd / V_b - 1
+    and where, both at the vertex of a parabola through the largest point and its
+    neighbours, lam2 at the exit); nan where no point is reached.
     """
     pd = prob.pd
     V, dV = K.boundary(pd.s, pd.coef, prob.vst, j_a, s_x)
@@ -863,7 +864,13 @@ def _corner_margin(prob, j_a, j_b, s_x, far):
 
 
 def _end_lam1(prob, Z, col, seg, sd_target):
-    """lam1 of an end segment (from rest) that reaches its junction at sd_target."""
+    """
+    lam1 of an end segment (from rest) that reaches its junction at sd_target. Where the
+    segment arrives at the same speed for every lam1 tried (it rides a torque limit from
+    rest to the junction: the seed's speed, 0.2 % above that at eps^2 = 1e-5 on the
+    UR5's 5-waypoint sine path, is beyond its reach), the first of them: its lam1 is
+    then Newton's to find, from the costate rows.
+    """
     T = prob.dt * prob.max_steps / 3.0
     guess = 2.0 * (prob.lam2_0 if seg == 0 else prob.lam2_T) / max(T, 1e-9)
     one = tuple(v[seg:seg + 1].copy() for v in prob.arrays(Z))
@@ -876,11 +883,15 @@ def _end_lam1(prob, Z, col, seg, sd_target):
         return -1.0 if row[0] == K.STOPPED else 1.0
     a, fa = guess, f(guess)
     step = 0.05 * abs(guess) + 1e-9
+    flat, first = 0, guess       # the run of equal arrivals, and where it starts
     for _ in range(60):
         b = a + step if fa < 0 else a - step
         fb = f(b)
         if (fb > 0) != (fa > 0):
             return brentq(f, min(a, b), max(a, b), xtol=1e-12 * (abs(a) + 1e-12), maxiter=100)
+        flat, first = (flat + 1, first) if fb == fa else (0, b)
+        if flat == FLAT_TRIES and -1.0 < fb < 0.0:
+            return first
         a, fa = b, fb
         step *= 2.0
     raise PmpFailure("no lam1 brings an end segment to the seed's speed")
@@ -891,11 +902,12 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
     arrivals, merit). A given J serves the first step, and every Jacobian the next steps
     while the merit falls by at least CHORD_RATE a step (a Jacobian costs two shots of
-    each segment per unknown, a step about one): max_iter bounds the Jacobians. Where an entry or exit heads for a fixed or boundary junction next to
-    it (it would meet it within DROP_ROOM of the step), that junction is removed, its two
-    segments made one, and so are an arc's entry and exit that head for each other, and
-    the exit and entry of a dip between two arcs of one joint (the problem returned is
-    then a new one); not with chord (a warm start keeps its junctions).
+    each segment per unknown, a step about one): max_iter bounds the Jacobians. Where an
+    entry or exit heads for a fixed or boundary junction next to it (it would meet it
+    within DROP_ROOM of the step), that junction is removed, its two segments made one,
+    and so are an arc's entry and exit that head for each other, and the exit and entry
+    of a dip between two arcs of one joint (the problem returned is then a new one); not
+    with chord (a warm start keeps its junctions).
     """
     R, out = prob.residual(Z)
     if R is None:

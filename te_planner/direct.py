@@ -203,9 +203,10 @@ def _socp(pd, eps2, nodes, extra=None):
     lin.add(N, [(iv, 1.0)] + node_terms(-0.5, -0.5, first=N - 1), 0.0)
     # velocity limits bound x = sd^2 (a bound on c would let x, and so the real speed,
     # exceed it); only bounds that can bind: far above the torque-limited speed they
-    # would only add large numbers to the problem
+    # would only add large numbers to the problem (that speed to 0.02 % is plenty for a
+    # factor of 4: 16 bisection steps, within a bracket at most 10 times too wide)
     x_vel = pd.x_max_velocity()[nodes][1:-1]
-    x_torque = pd.max_velocity_curve(velocity_limits=False, nodes=nodes) ** 2
+    x_torque = pd.max_velocity_curve(iterations=16, velocity_limits=False, nodes=nodes) ** 2
     binding = np.flatnonzero(np.isfinite(x_vel) & (x_vel < 4.0 * x_torque[1:-1]))
     if binding.size:  # rows scaled to O(1)
         lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)

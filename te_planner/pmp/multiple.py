@@ -1472,7 +1472,8 @@ def _check_multiplier(pd, eps2, y, joint, u_scale):
     """Riding a velocity boundary needs the interior control at or above the boundary's."""
     s, sd = y[:, 0], y[:, 1]
     u_int = interior_control(pd, eps2, s, sd, y[:, 3])
-    dq = np.array([K.boundary(pd.s, pd.coef, pd.velocity_state(), joint, x)[1] for x in s])
+    vst = pd.velocity_state()
+    dq = np.array([K.boundary(pd.s, pd.coef, vst, joint, x)[1] for x in s])
     low = u_int - dq * sd
     if np.min(low) < -1e-6 * u_scale:
         k = int(np.argmin(low))

@@ -47,13 +47,19 @@ def _arm_200():
             ('arm walk 200', ['joint1', 'joint2'], walk.tolist())]
 
 
-def _median_call(client, names, w, eps, method, repeats):
-    times, last = [], None
+def _median_calls(client, names, w, requests, repeats):
+    """Median round trips [s] and last answers of requests [(eps, method, time_factor)],
+    called in turn, repeats rounds: a change of the machine's speed during the rounds (its
+    timings vary by 20-50 % between runs, and sometimes within one) is shared by all of
+    them, so the ratios between them hold."""
+    times = [[] for _ in requests]
+    last = [None] * len(requests)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        last = client.plan(names, w, eps, method)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), last
+        for k, (eps, method, factor) in enumerate(requests):
+            t0 = time.perf_counter()
+            last[k] = client.plan(names, w, eps, method, time_factor=factor)
+            times[k].append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times], last
 
 
 def _start(ros_args):
@@ -78,9 +84,9 @@ def service_table(title, ros_args, cases, eps2s, repeats):
             for name, names, w in cases:
                 for eps2 in eps2s:
                     eps = eps2 ** 0.5
-                    t_to, _ = _median_call(client, names, w, 0.0, 'toppra', repeats)
-                    t_pmp, r_pmp = _median_call(client, names, w, eps, 'pmp', repeats)
-                    t_dir, r_dir = _median_call(client, names, w, eps, 'direct', repeats)
+                    (t_to, t_pmp, t_dir), (_, r_pmp, r_dir) = _median_calls(
+                        client, names, w, [(0.0, 'toppra', 0.0), (eps, 'pmp', 0.0),
+                                           (eps, 'direct', 0.0)], repeats)
                     print(f'{name:>12} {eps2:7g} {t_to * 1e3:8.1f} {t_pmp * 1e3:8.1f} '
                           f'{t_dir * 1e3:8.1f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f} '
                           f'{r_pmp.cost:10.6f} {r_dir.cost:10.6f} {r_pmp.method:>9}')
@@ -102,17 +108,16 @@ def time_factor_table(title, ros_args, cases, repeats):
         with PlanClient(wait=60) as client:
             for name, names, w in cases:
                 for f in (1.05, 1.15, 1.5):
-                    times, r = [], None
-                    for _ in range(repeats):
-                        t0 = time.perf_counter()
-                        r = client.plan(names, w, -1.0, 'pmp', time_factor=f)
-                        times.append(time.perf_counter() - t0)
-                    t_f = statistics.median(times)
+                    r = client.plan(names, w, -1.0, 'pmp', time_factor=f)   # the eps found
+                    requests = [(-1.0, 'pmp', f)] + ([(r.epsilon, 'pmp', 0.0)] if r.success
+                                                     else [])
+                    ts, (r, *_) = _median_calls(client, names, w, requests, repeats)
+                    t_f = ts[0]
                     if not r.success:
                         print(f'{name:>12} {f:5g} {"":>9} {t_f * 1e3:8.1f}  refused: '
                               f'{r.message[:60]}')
                         continue
-                    t_one, _ = _median_call(client, names, w, r.epsilon, 'pmp', repeats)
+                    t_one = ts[1]
                     print(f'{name:>12} {f:5g} {t_one * 1e3:9.1f} {t_f * 1e3:8.1f} '
                           f'{t_f / t_one:6.2f} {r.motion_time / r.time_optimal_time:9.5f} '
                           f'{r.epsilon:10.4g} {r.method:>7}')

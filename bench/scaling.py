@@ -4,8 +4,9 @@ Planning time of real arms against the number of waypoints and against eps^2, in
 
 - table A: the Panda (7 arm joints) and the UR5 on a smooth path (each joint a sine about
   mid-range, te_planner.examples.panda_sine_waypoints) of 5 to 1000 waypoints, eps^2 from
-  1e-2 to 1e-5: the TOPP-RA, pmp and direct plans of the same path, pmp / toppra and
-  direct / pmp, and the method that answered the pmp request;
+  1e-2 to 1e-5: the TOPP-RA, pmp and direct plans of the same path (planned in turn, the
+  median of each), pmp / toppra and direct / pmp, and the method that answered the pmp
+  request;
 - table B: where a pmp plan's time goes (path dynamics, TOPP-RA, the seed of multiple
   shooting, the shooting, sampling and its check), from the plan's diagnostics.
 
@@ -24,12 +25,17 @@ ROBOTS = (('panda', 'panda_description/urdf/panda.urdf', 7),
           ('ur5', 'ur_description/urdf/ur5_robot.urdf', 6))
 
 
-def timed(planner, names, w, eps, method, settings, repeats):
-    times, last = [], None
+def timed(planner, names, w, requests, settings, repeats):
+    """Median planning times [s] and last answers of requests [(eps, method)], planned in
+    turn, repeats rounds (so that a change of the machine's speed meanwhile is shared by
+    the ratios)."""
+    times = [[] for _ in requests]
+    last = [None] * len(requests)
     for _ in range(repeats):
-        last = planner.plan(names, w, eps, method, settings)
-        times.append(last.planning_time)
-    return statistics.median(times), last
+        for k, (eps, method) in enumerate(requests):
+            last[k] = planner.plan(names, w, eps, method, settings)
+            times[k].append(last[k].planning_time)
+    return [statistics.median(t) for t in times], last
 
 
 def main():
@@ -52,11 +58,11 @@ def main():
         for k in args.waypoints:
             w = panda_sine_waypoints(model.subset(names), k)
             reps = args.repeats if k <= 200 else 1
-            t_to, _ = timed(planner, names, w, 0.0, 'toppra', settings, reps)
             for eps2 in args.eps2:
                 eps = eps2 ** 0.5
-                t_pmp, r = timed(planner, names, w, eps, 'pmp', settings, reps)
-                t_dir, _ = timed(planner, names, w, eps, 'direct', settings, reps)
+                (t_to, t_pmp, t_dir), (_, r, _) = timed(
+                    planner, names, w, [(0.0, 'toppra'), (eps, 'pmp'), (eps, 'direct')],
+                    settings, reps)
                 how = f' ({r.diagnostics["shooting"]})' if r.method == 'pmp' else ''
                 print(f'{robot:>6} {k:5d} {eps2:7g} {1e3 * t_to:8.0f} {1e3 * t_pmp:8.0f} '
                       f'{1e3 * t_dir:8.0f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f}  '

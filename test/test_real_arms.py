@@ -420,6 +420,26 @@ def test_an_end_segment_on_a_torque_limit_leaves_its_lam1_to_newton(ur5, monkeyp
     assert abs(J / limit - 1) < 2e-5, (J, costs, limit)
 
 
+def test_the_coarse_pass_goes_on_from_its_noise_floor(ur5):
+    """
+    On the UR5's 1000-waypoint sine path at eps^2 = 1e-3 the coarse pass of multiple
+    shooting (a quarter of the steps) stalls at a junction residual of 6e-8 against its
+    1e-8: its steps' noise (a step is cut at each of 998 waypoints). Below the final
+    tolerance that is a start for the fine pass, which converges from there: the plan's
+    first strategy answers (it used to fail, and the 400-interval seed answered), with
+    the optimum that seed gives.
+    """
+    w = panda_sine_waypoints(ur5.subset(ur5.joint_names), 1000)
+    r = Planner(ur5).plan(ur5.joint_names, w, 1e-3 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp' and 'before it' not in r.message, r.message
+    pd, eps2 = r.path_dynamics, r.epsilon ** 2
+    fine = solve_direct(pd, r.epsilon, nodes=seed_nodes(pd, 400))
+    other = multiple.solve(pd, eps2, fine, seed_arcs(pd, fine),
+                           singular=multiple.singular_points(pd, fine))
+    # 3.6e-9 apart: their junctions differ, and with them the RK4 steps
+    assert r.cost == pytest.approx(other.duration + eps2 * other.energy, rel=1e-8)
+
+
 def test_a_touch_of_the_seed_is_ridden_from_the_first_solve(panda, monkeypatch):
     """
     At eps^2 = 1e-2 the 150-interval seed of the Panda's sine path touches the sixth

@@ -70,7 +70,7 @@ END_GRADING = (0.5, 0.25, 0.125)   # junctions at these fractions of the last se
 CORNER_POINTS = 16        # points at which a corner's interior motion is compared with the
 CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
 FLAT_TRIES = 3            # equal arrivals in a row that make an end segment's lam1 free
-CHORD_RATE = 0.25         # a warm start keeps its Jacobian while the merit falls this fast
+CHORD_RATE = 0.25         # Newton keeps its Jacobian while the merit falls this fast a step
 
 
 class _Seed:
@@ -897,7 +897,7 @@ def _end_lam1(prob, Z, col, seg, sd_target):
     raise PmpFailure("no lam1 brings an end segment to the seed's speed")
 
 
-def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
+def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False, stall=0.0):
     """
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
     arrivals, merit). A given J serves the first step, and every Jacobian the next steps
@@ -907,7 +907,9 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     within DROP_ROOM of the step), that junction is removed, its two segments made one,
     and so are an arc's entry and exit that head for each other, and the exit and entry
     of a dip between two arcs of one joint (the problem returned is then a new one); not
-    with chord (a warm start keeps its junctions).
+    with chord (a warm start keeps its junctions). Below a merit of stall, an iterate from
+    which no step descends, or after a step that did not halve the merit, is returned as
+    it is (the noise floor of the shots).
     """
     R, out = prob.residual(Z)
     if R is None:
@@ -917,7 +919,7 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
     # between two new ones at most, so 3 max_iter steps is no bound in practice
     for it in range(3 * max_iter):
         merit = float(np.max(np.abs(R / rscale)))
-        if merit < tol:
+        if merit < tol or (merit < stall and last is not None and merit > 0.5 * last):
             return prob, Z, zscale, rscale, J, out, merit
         stale = J is not None and (it == 0 or merit < CHORD_RATE * last)
         last = merit
@@ -937,6 +939,8 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False):
             # the joined segment does not reach its end: the step with the junction kept
             step = _descent(prob, Z, R, J, rscale, drop=False)
         if step is None:
+            if merit < stall:
+                return prob, Z, zscale, rscale, J, out, merit
             raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
                              f'{merit:.2e})')
         Z, R, out = step
@@ -1318,7 +1322,11 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
             raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
         refined += 1
         nodes = _split(seed, nodes, np.flatnonzero(~ok), s_a, s_b)
-    prob, Z, zscale, rscale, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol)
+    # the coarse pass starts the fine one: where its Newton stalls below tol (on the
+    # noise of its coarser steps: the UR5's 1000-waypoint sine path at 1e-3, 6e-8 against
+    # its 1e-8), the fine pass goes on from there
+    prob, Z, zscale, rscale, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol,
+                                                 stall=tol)
     prob.dt = T / n_steps
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
     ls = lam2_scale(pd, eps2, seed.u_scale)

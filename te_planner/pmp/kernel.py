@@ -720,7 +720,6 @@ def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps
         out[i, 5] = sign * l2e
 
 
-
 @njit(cache=True, error_model='numpy')
 def exit_chain(grid, coef, breaks, tau_lo, tau_hi, vst, eps2, joint, s_x, lam2, targets, dt,
                max_steps, soft, out):
@@ -752,6 +751,7 @@ def exit_chain(grid, coef, breaks, tau_lo, tau_hi, vst, eps2, joint, s_x, lam2, 
                     out[r, c] = out[k, c]
             break
         ss, sd, l1, l2 = s_end, sd_end, l1e, l2e
+
 
 # Scalar forms of the path-dynamics formulas that multiple shooting's residual rows use at
 # one arrival (multiple.torque_bounds, interior_control, lam2_of_control): the same

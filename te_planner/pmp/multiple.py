@@ -897,7 +897,8 @@ def _end_lam1(prob, Z, col, seg, sd_target):
     raise PmpFailure("no lam1 brings an end segment to the seed's speed")
 
 
-def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False, stall=0.0):
+def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=False,
+            stall=0.0):
     """
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
     arrivals, merit). A given J serves the first step, and every Jacobian the next steps
@@ -907,7 +908,7 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False, stal
     within DROP_ROOM of the step), that junction is removed, its two segments made one,
     and so are an arc's entry and exit that head for each other, and the exit and entry
     of a dip between two arcs of one joint (the problem returned is then a new one); not
-    with chord (a warm start keeps its junctions). Below a merit of stall, an iterate from
+    with keep_junctions (a warm start keeps them). Below a merit of stall, an iterate from
     which no step descends, or after a step that did not halve the merit, is returned as
     it is (the noise floor of the shots).
     """
@@ -923,12 +924,12 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, chord=False, stal
             return prob, Z, zscale, rscale, J, out, merit
         stale = J is not None and (it == 0 or merit < CHORD_RATE * last)
         last = merit
-        step = _descent(prob, Z, R, J, rscale, not chord) if stale else None
+        step = _descent(prob, Z, R, J, rscale, not keep_junctions) if stale else None
         if step is None:          # no Jacobian yet, or the kept one no longer serves
             if jacobians == max_iter:
                 break
             J, jacobians = prob.jacobian(Z, out, R, zscale), jacobians + 1
-            step = _descent(prob, Z, R, J, rscale, not chord)
+            step = _descent(prob, Z, R, J, rscale, not keep_junctions)
         if isinstance(step, _Remove):
             new, keep = prob.without(*step)
             Rn, out_n = new.residual(Z[keep])
@@ -1362,7 +1363,7 @@ class Warm:
 def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     """
     The optimum at eps2 from ``warm``, the solution of the same path at a nearby eps: the
-    same junctions, its unknowns (lam2 scaled with eps^2) and chord Newton on its Jacobian
+    same junctions, its unknowns (lam2 scaled with eps^2) and Newton from its Jacobian
     (what the time_factor search needs between its plans). PmpFailure where that does not
     converge to an admissible motion; the velocity limits are the caller's to check.
     """
@@ -1373,7 +1374,7 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
     Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol,
-                                                     J=warm.J, chord=True)
+                                                     J=warm.J, keep_junctions=True)
     again = replace(warm, Z=Z, J=J, zscale=zscale, rscale=rscale, eps2=eps2)
     return _finish(prob, Z, out, merit, again)
 

@@ -14,7 +14,7 @@ from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
 from te_planner.direct import solve_direct
-from te_planner.pmp import kernel as pmp_kernel, multiple, phases
+from te_planner.pmp import kernel as pmp_kernel, ladder, multiple, phases
 from te_planner.pmp.common import ShotMotion, seed_arcs, velocity_excess, velocity_excesses
 from te_planner.pmp.ladder import SEED_INTERVALS, seed_nodes
 
@@ -347,6 +347,13 @@ def _seed(pd, eps2):
     return solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, SEED_INTERVALS))
 
 
+def _finer_seed_cost(pd, eps2):
+    """The cost the ladder's finer-seed rung (multiple shooting from a 400-interval direct
+    solution) finds at eps2."""
+    sol = ladder._finer(ladder.Problem(pd, eps2, 1.0))
+    return sol.duration + eps2 * sol.energy
+
+
 def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     """
     At eps^2 = 1e-4 the Panda's 5-waypoint walk passes 2.8 % below the singular point of
@@ -410,12 +417,9 @@ def test_an_end_segment_on_a_torque_limit_leaves_its_lam1_to_newton(ur5, monkeyp
     sol = multiple.solve(pd, eps2, guess, arcs, singular=multiple.singular_points(pd, guess))
     assert flat and -5e-3 < flat[0] < 0.0, flat
     J = sol.duration + eps2 * sol.energy
-    fine = solve_direct(pd, eps2 ** 0.5, nodes=seed_nodes(pd, 400))
-    other = multiple.solve(pd, eps2, fine, seed_arcs(pd, fine),
-                           singular=multiple.singular_points(pd, fine))
     # 7e-9 apart: the torque-limit arc from rest ends at s = 0.0261 and 0.0255, where the
     # interior control leaves the limit nearly tangentially (the cost barely depends on it)
-    assert J == pytest.approx(other.duration + eps2 * other.energy, rel=1e-7)
+    assert J == pytest.approx(_finer_seed_cost(pd, eps2), rel=1e-7)
     costs, limit, _ = direct_converged(sub, w, eps2, (1000, 2000, 4000))
     assert abs(J / limit - 1) < 2e-5, (J, costs, limit)
 
@@ -432,12 +436,8 @@ def test_the_coarse_pass_goes_on_from_its_noise_floor(ur5):
     w = panda_sine_waypoints(ur5.subset(ur5.joint_names), 1000)
     r = Planner(ur5).plan(ur5.joint_names, w, 1e-3 ** 0.5, 'pmp')
     assert r.success and r.method == 'pmp' and 'before it' not in r.message, r.message
-    pd, eps2 = r.path_dynamics, r.epsilon ** 2
-    fine = solve_direct(pd, r.epsilon, nodes=seed_nodes(pd, 400))
-    other = multiple.solve(pd, eps2, fine, seed_arcs(pd, fine),
-                           singular=multiple.singular_points(pd, fine))
     # 3.6e-9 apart: their junctions differ, and with them the RK4 steps
-    assert r.cost == pytest.approx(other.duration + eps2 * other.energy, rel=1e-8)
+    assert r.cost == pytest.approx(_finer_seed_cost(r.path_dynamics, r.epsilon ** 2), rel=1e-8)
 
 
 def test_a_touch_of_the_seed_is_ridden_from_the_first_solve(panda, monkeypatch):

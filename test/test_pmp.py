@@ -289,3 +289,27 @@ def test_motion_between_nodes_without_velocity_limits(arm):
                                    arc=np.zeros(5, dtype=int), H=np.zeros(5), pd=pd,
                                    eps2=0.01, bjoint=np.zeros(5, dtype=int))
     np.testing.assert_array_equal(pmp.common.between_nodes(motion, pd), y[:, :2])
+
+
+def test_warm_up_compiles_every_kernel_entry_point():
+    """
+    warm_up (run by scripts/setup) compiles, or loads from numba's cache, every compiled
+    function the planner calls from Python, so that none compiles inside a plan, in its
+    time budget (one that did made a fuzz plan overrun its 0.5 s budget by 2 s). In a
+    fresh interpreter: warm_up only, then each `K.name(` called in te_planner's sources.
+    """
+    import pathlib
+    import re
+    import subprocess
+    import sys
+    root = pathlib.Path(pmp.__file__).parent.parent
+    called = sorted({m for f in root.rglob('*.py')
+                     for m in re.findall(r'\bK\.([a-z_0-9]+)\(', f.read_text())})
+    assert {'segments', 'shoot', 'dense', 'torque_bounds_at'} <= set(called), called
+    code = ('from te_planner.pmp import warm_up, kernel as K\n'
+            'warm_up()\n'
+            f'print([n for n in {called!r} if not getattr(K, n).signatures])\n')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == '[]', out.stdout

@@ -53,3 +53,9 @@ def warm_up():
     K.boundary(pd.s, pd.coef, pd.velocity_state(), 0, 0.5)
     K.exit_chain(pd.s, pd.coef, pd.breaks, pd.tau_lo, pd.tau_hi, pd.velocity_state(), 0.25, 0,
                  0.25, -1.0, np.array([0.5, 0.75]), 0.01, 1000, True, np.empty((2, 6)))
+    # the one-state formulas of multiple shooting's residual rows, which this small problem's
+    # solve does not reach (compiled inside a plan, they made one of the fuzz test's plans
+    # overrun its 0.5 s budget by 2 s)
+    K.torque_bounds_at(pd.s, pd.coef, pd.tau_lo, pd.tau_hi, 0.5, 1.0)
+    K.interior_control_at(pd.s, pd.coef, 0.25, 0.5, 1.0, -1.0)
+    K.lam2_of_control_at(pd.s, pd.coef, 0.25, 0.5, 1.0, 0.5)

@@ -274,6 +274,35 @@ def test_an_entry_that_moves_past_a_junction():
     assert np.max(np.abs(tr.qd) / sub.velocity_limits) <= 1 + 1e-6
 
 
+def test_a_corner_closer_than_the_seed_resolves():
+    """
+    The SO-100 (5 joints, example-robot-data; in no other test) on its 4-waypoint walk at
+    eps^2 = 1e-4: its torque limits are large against its inertia, so the plan is near the
+    time optimum and rides one joint's velocity limit after another, with corners between
+    them 2e-7 to 1e-6 long (the 150-interval seed's interval: 0.028). From any exit the
+    interior control runs to a torque limit within that sliver and brakes to rest before
+    the first of the corner search's evenly spaced points, so no corner was placed, the
+    seed's segments stopped, and direct answered. With points close to the exit
+    (multiple._corners) pmp answers, within the scatter of the direct costs on 500, 1000
+    and 2000 intervals (7e-7 apart: the grid cuts the corners differently), its corners
+    as short as the optimum's, and the samples keep the strict check.
+    """
+    model = RobotModel.from_urdf_file(example_robot_urdf('so_arm_description/urdf/so100.urdf'))
+    names = model.joint_names[:5]
+    w = random_walk_waypoints(model, names, 4, 0)
+    r = Planner(model).plan(names, w, 1e-4 ** 0.5, 'pmp',
+                            PlannerSettings(sample_period=0.001, strict_checks=True))
+    assert r.success and r.method == 'pmp', r.message
+    arcs = r.diagnostics['arcs']
+    corners = [b - a for (k0, _, _, j0), (k, a, b, _), (k1, _, _, j1)
+               in zip(arcs, arcs[1:], arcs[2:])
+               if k0 == k1 == 'velocity' and k == 'interior' and j0 != j1]
+    assert len(corners) == 3 and max(corners) < 1e-5, arcs
+    sub = model.subset(names)
+    costs, _, _ = direct_converged(sub, w, 1e-4, (500, 1000, 2000))
+    assert np.all(np.abs(r.cost / costs - 1) < 1e-6), (r.cost, costs)
+
+
 def _two_nodes(panda, sd, u, h, ride):
     """
     A motion of two nodes h apart at eps^2 = 1e-4 on a 5-waypoint Panda walk, starting in

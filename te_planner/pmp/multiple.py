@@ -69,6 +69,7 @@ END_GRADING = (0.5, 0.25, 0.125)   # junctions at these fractions of the last se
                                    # length from a piece's end at a singular point
 CORNER_POINTS = 16        # points at which a corner's interior motion is compared with the
 CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touches it
+CORNER_CLOSE = 4.0        # ratio of the close points' distances from the exit (see _corners)
 FLAT_TRIES = 3            # equal arrivals in a row that make an end segment's lam1 free
 CHORD_RATE = 0.25         # Newton keeps its Jacobian while the merit falls this fast a step
 
@@ -801,10 +802,22 @@ def _corners(prob, Z, short):
     Brent's method on s_x between the junction before the exit and half way from the entry
     to the junction after it, for a zero of the largest sd / V_next - 1 of the motion from
     s_x (CORNER_POINTS points up to that junction, the largest at the vertex of a parabola
-    through the largest point and its neighbours); the entry at that vertex. A corner
-    without a sign change is left as the seed has it. Returns the exits (junction indices) of the
-    corners between two arcs of the same joint whose motion from the latest exit stays
-    below the boundary: there the optimum rides on through the seed's dip.
+    through the largest point and its neighbours); the entry at that vertex.
+
+    Closer to the time optimum (or on an arm whose torque limits are large against its
+    energy scale: the SO-100 at eps^2 = 1e-4) the interior control leaves the boundary's
+    within a sliver of path and runs on to a torque limit: the optimum's gaps were 3e-7 to
+    1.3e-6 of s on a path 2.6 long, its 150-interval seed's 0.028, and the motion from any
+    exit braked to rest before the first of those points, so that no exit had a margin and
+    Newton started from the seed's gap, whose segments stop (every seed segment there
+    failed after 6 refinements). Where the even points give no sign change, the points are
+    placed at distances from the exit that grow by CORNER_CLOSE, the first
+    CORNER_CLOSE^-(CORNER_POINTS - 1) of the way, a motion that came to rest counts as
+    below the boundary (margin -1), and the entry is the point of the largest margin
+    (Newton places it). A corner without a sign change either way is left as the seed
+    has it. Returns the exits (junction indices) of the corners between two arcs of the
+    same joint whose motion from the latest exit stays below the boundary: there the
+    optimum rides on through the seed's dip.
     """
     through = []
     for i in range(1, prob.M - 2):
@@ -818,43 +831,56 @@ def _corners(prob, Z, short):
         far = prob.position(i + 2, Z)
         hi = s_e + 0.5 * (far - s_e)
         a, b = lo + 1e-9 * prob.pd.length, hi
+        close = False
         top_a, top_b = (_corner_margin(prob, j_a, j_b, x, far)[0] for x in (a, b))
         if not (top_a < 0.0 < top_b):
             if j_a == j_b and top_b <= 0.0:
                 through.append(i)
-            continue
+                continue
+            close = True
+            top_a, top_b = (_corner_margin(prob, j_a, j_b, x, far, close)[0] for x in (a, b))
+            if not (top_a < 0.0 < top_b):
+                continue
         try:
-            x = brentq(lambda x: _corner_margin(prob, j_a, j_b, x, far)[0], a, b,
+            x = brentq(lambda x: _corner_margin(prob, j_a, j_b, x, far, close)[0], a, b,
                        xtol=1e-12 * prob.pd.length, maxiter=CORNER_ITERATIONS)
         except (ValueError, RuntimeError):       # nan on the way, or no convergence
             continue
-        _, where, lam2 = _corner_margin(prob, j_a, j_b, x, far)
+        _, where, lam2 = _corner_margin(prob, j_a, j_b, x, far, close)
         (cx, _), (ce, _) = prob.cols[i - 1], prob.cols[i]
         Z[cx], Z[cx + 1], Z[ce] = x, lam2, where
     return through
 
 
-def _corner_margin(prob, j_a, j_b, s_x, far):
+def _corner_margin(prob, j_a, j_b, s_x, far, close=False):
     """
     The interior motion leaving joint j_a's boundary at s_x (lam2 the exit's: its interior
     control is the boundary's), compared with joint j_b's boundary at CORNER_POINTS
     points up to far (one shot, cut at each: _Problem.exit_chain): (largest sd / V_b - 1
     and where, both at the vertex of a parabola through the largest point and its
-    neighbours, lam2 at the exit); nan where no point is reached.
+    neighbours, lam2 at the exit); nan where no point is reached. close: the points at
+    distances growing by CORNER_CLOSE up to far, -1 where the motion came to rest before
+    a point, the largest point itself (see _corners).
     """
     pd = prob.pd
     V, dV = K.boundary(pd.s, pd.coef, prob.vst, j_a, s_x)
     lam2 = lam2_of_control(pd, prob.eps2, s_x, V, dV * V)
     n = CORNER_POINTS
-    at = s_x + (far - s_x) * np.arange(1, n + 1) / n
+    if close:
+        at = s_x + (far - s_x) * CORNER_CLOSE ** (np.arange(n) - (n - 1.0))
+    else:
+        at = s_x + (far - s_x) * np.arange(1, n + 1) / n
     out = prob.exit_chain(j_a, s_x, lam2, at)
     Vb = np.array([K.boundary(pd.s, pd.coef, prob.vst, j_b, x)[0] for x in at])
     margin = np.where(prob.reached(out), out[:, 2] / Vb - 1.0, np.nan)
+    if close:
+        rest = (out[:, 0] == K.STOPPED) & np.all(np.isfinite(out), axis=1)
+        margin = np.where(rest, -1.0, margin)
     if np.all(np.isnan(margin)):
         return np.nan, np.nan, lam2
     k = int(np.nanargmax(margin))
     top, where = margin[k], at[k]
-    if 0 < k < n - 1 and np.all(np.isfinite(margin[k - 1:k + 2])):
+    if not close and 0 < k < n - 1 and np.all(np.isfinite(margin[k - 1:k + 2])):
         m0, m1, m2 = margin[k - 1:k + 2]
         curv = m0 - 2.0 * m1 + m2
         if curv < 0.0:

@@ -804,10 +804,10 @@ def _corners(prob, Z, short):
     s_x (CORNER_POINTS points up to that junction, the largest at the vertex of a parabola
     through the largest point and its neighbours); the entry at that vertex.
 
-    Closer to the time optimum (or on an arm whose torque limits are large against its
-    energy scale: the SO-100 at eps^2 = 1e-4) the interior control leaves the boundary's
-    within a sliver of path and runs on to a torque limit: the optimum's gaps were 3e-7 to
-    1.3e-6 of s on a path 2.6 long, its 150-interval seed's 0.028, and the motion from any
+    Closer to the time optimum (the SO-100, whose torque limits are large against its
+    inertia, at eps^2 = 1e-4) the interior control leaves the boundary's within a sliver
+    of path and runs on to a torque limit: the optimum's gaps are 2e-7 to 1e-6 of s on a
+    path 2.6 long, its 150-interval seed's 0.028, and the motion from any
     exit braked to rest before the first of those points, so that no exit had a margin and
     Newton started from the seed's gap, whose segments stop (every seed segment there
     failed after 6 refinements). Where the even points give no sign change, the points are

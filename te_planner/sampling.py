@@ -227,7 +227,9 @@ def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
       velocity q'(s) sd at that instant, by differences over delta = 1e-7 t_f before and
       after it (central, or one-sided where the motion's acceleration jumps: the
       closest of the three counts, so a grid motion's switch between two samples is no
-      error, but a sample with a wrong control law is).
+      error, but a sample with a wrong control law is); at the first and last sample,
+      where only one side exists, a second-order one-sided difference too
+      (_end_differences).
     - Cost: t_f + eps^2 * the trapezoidal rule of tau^T W tau over the samples (tau: the
       samples' efforts, inverse dynamics of q, qd, qdd), within COST_TOLERANCE of the
       reported cost plus three times the rule's own error bound (_trapezoid_error), so
@@ -253,7 +255,8 @@ def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
     right_ok = (t + delta <= motion.duration)[:, None]
     cands = [np.where(left_ok, (traj.qd - qd_of['-']) / delta, np.nan),
              np.where(right_ok, (qd_of['+'] - traj.qd) / delta, np.nan),
-             np.where(left_ok & right_ok, (qd_of['+'] - qd_of['-']) / (2 * delta), np.nan)]
+             np.where(left_ok & right_ok, (qd_of['+'] - qd_of['-']) / (2 * delta), np.nan),
+             _end_differences(path, motion, traj, delta)]
     dev = np.nanmin(np.stack([np.abs(traj.qdd - c) for c in cands]), axis=0)
     scale = np.max(np.abs(traj.qdd), axis=0)
     scale = np.maximum(scale, 1e-6 * max(float(np.max(scale)), 1e-300))
@@ -277,6 +280,24 @@ def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
                        cost_tolerance=COST_TOLERANCE + quadrature,
                        acceleration_error=float(rel[k, j]), at=(float(t[k]), int(j)),
                        cost_period=period)
+
+
+def _end_differences(path, motion, traj, delta):
+    """
+    d(qd)/dt at the first and last sample by second-order one-sided differences over
+    delta and 2 delta into the motion, nan at the others. A motion may start or stop in
+    a fraction of a millisecond (the SO-100's 30-waypoint sine path at eps^2 = 1e-3 brakes
+    from sd = 1.06 to rest in 0.1 ms, at sdd = -3e4 and still changing fast): there the
+    first-order difference is off by half the jerk times delta (4e-3 of that joint's
+    largest acceleration), the second-order one by 4e-9.
+    """
+    out = np.full(traj.qd.shape, np.nan)
+    for k, sign in ((0, 1.0), (len(traj.t) - 1, -1.0)):
+        ts = np.clip(traj.t[k] + sign * delta * np.array([1.0, 2.0]), 0.0, motion.duration)
+        s, sd, _ = motion.state(ts)
+        v = path(s, 1) * sd[:, None]
+        out[k] = sign * (4.0 * v[0] - v[1] - 3.0 * traj.qd[k]) / (2.0 * delta)
+    return out
 
 
 def _trapezoid_error(f, t):

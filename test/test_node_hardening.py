@@ -124,27 +124,33 @@ def test_plan_cut_by_the_time_budget(client):
 
 
 def test_parameters_answer_during_a_long_plan(client):
-    assert _set(client, 'pmp_steps', 100000, ParameterType.PARAMETER_INTEGER).successful
+    # a plan long on any machine (the finest grid and the most RK4 steps the parameters
+    # allow: 1.3 s in-process on this machine when fast; with 100000 steps alone it took
+    # 0.45 s in a fresh clone's run, shorter than the wait and the answer): the parameter
+    # service answers while it runs
+    assert _set(client, 'pmp_steps', 200000, ParameterType.PARAMETER_INTEGER).successful
+    assert _set(client, 'grid_points', 20000, ParameterType.PARAMETER_INTEGER).successful
     box = {}
 
     def long_plan():
         with PlanClient() as c:
-            t0 = time.monotonic()
             box['r'] = c.plan(NAMES, ARM_PATHS['s_curve'], 0.1, 'pmp', timeout=120)
-            box['t'] = time.monotonic() - t0
+            box['done'] = time.monotonic()
 
     th = threading.Thread(target=long_plan)
     th.start()
     try:
-        time.sleep(0.5)
+        time.sleep(0.25)
         t0 = time.monotonic()
         ok = _set(client, 'epsilon', 0.3, ParameterType.PARAMETER_DOUBLE)
-        answered = time.monotonic() - t0
+        answered = time.monotonic()
         assert ok.successful and _get(client, 'epsilon').double_value == 0.3
         th.join(timeout=120)
         assert box['r'].success
-        assert answered < 0.5 < box['t'], (answered, box['t'])
+        assert answered - t0 < 0.5 and answered < box['done'], (answered - t0,
+                                                                box['done'] - answered)
     finally:
         th.join(timeout=120)
         _set(client, 'pmp_steps', 2000, ParameterType.PARAMETER_INTEGER)
+        _set(client, 'grid_points', 1000, ParameterType.PARAMETER_INTEGER)
         _set(client, 'epsilon', 0.1, ParameterType.PARAMETER_DOUBLE)

@@ -54,6 +54,13 @@ MIN_STEP = 1e-6
 MAX_POSITION = 1e6
 # a sampled motion beyond a limit by more than this fraction is reported in the message
 GRID_LIMIT_SLACK = 1e-3
+# of a pmp plan's time budget, this many times its TOPP-RA baseline's solve time is kept
+# for the direct answer where the shooting fails (but no more than DIRECT_RESERVE_SHARE of
+# the budget: the shooting always has the rest): direct on the plan's grid (its limits
+# held between grid points) took 10-40 times the baseline on the built-in arm, the Panda
+# and the UR5 (the built-in arm's 999-waypoint walk: 1.0 s against 0.1 s)
+DIRECT_RESERVE = 40.0
+DIRECT_RESERVE_SHARE = 0.5
 
 
 class PlanningError(ValueError):
@@ -171,6 +178,15 @@ def _out_of_time(deadline, settings, what):
     if isinstance(deadline, Deadline) and deadline.cancelled:
         return f'the plan was cancelled {what}: the node is stopping'
     return f'planning_timeout ({settings.planning_timeout} s) ran out {what}'
+
+
+def _earlier(deadline, seconds):
+    """A deadline seconds before deadline (None: none), cancelled with it."""
+    if deadline is None:
+        return None
+    if isinstance(deadline, Deadline):
+        return Deadline(deadline.at - seconds, deadline.cancel)
+    return deadline - seconds
 
 
 def _check_deadline(deadline, settings, stage):
@@ -310,6 +326,7 @@ class _Base:
     pd: object
     pd_e: object
     topp: object
+    topp_seconds: float = 0.0      # the time the TOPP-RA baseline took to solve
 
     @cached_property
     def velocity_limited(self):
@@ -677,14 +694,17 @@ class Planner:
         clock.mark('path dynamics')
         _check_deadline(deadline, settings, 'the path dynamics')
         self._check_feasible(model, path, pd, kept)
+        start = time.perf_counter()
         topp = solve_time_optimal(path, pd)
+        topp_seconds = time.perf_counter() - start
         clock.mark('toppra')
         _check_deadline(deadline, settings, 'the time-optimal baseline')
         if topp is None:
             raise PlanningError('no motion along this path respects the torque and velocity '
                                 'limits (TOPP-RA: not controllable)')
         # with energy weights the time-energy problem is solved in torques scaled by sqrt(w)
-        return _Base(path, pd, pd if weights is None else pd.weighted(weights), topp)
+        return _Base(path, pd, pd if weights is None else pd.weighted(weights), topp,
+                     topp_seconds)
 
     def _solve_at(self, base, e, method, settings, deadline, warm):
         """(motion, method used, its diagnostics, its notes) along base at eps = e."""
@@ -796,20 +816,36 @@ class Planner:
         multiple shooting at that eps.
 
         Where the TOPP-RA motion reaches no velocity limit (_Base.velocity_limited), the
-        rungs that cannot ride one are tried first.
+        rungs that cannot ride one are tried first. The shooting (the ladder and the shot
+        from the direct solution) has the deadline less DIRECT_RESERVE times the baseline's
+        solve time (at most DIRECT_RESERVE_SHARE of planning_timeout): where it runs out,
+        direct answers in the time kept.
         """
         pd = base.pd_e
+        # the shooting stops in time for the direct answer (DIRECT_RESERVE)
+        reserve = min(DIRECT_RESERVE * base.topp_seconds,
+                      DIRECT_RESERVE_SHARE * settings.planning_timeout)
+        shooting = _earlier(deadline, reserve)
         problem = pmp.Problem(pd, eps ** 2, base.topp.duration,
                               velocity_limited=base.velocity_limited,
-                              n_steps=settings.pmp_steps, deadline=deadline,
+                              n_steps=settings.pmp_steps, deadline=shooting,
                               tol=settings.tolerance, warm=warm.get('state'))
         if warm.get('seed', (None,))[0] == eps:      # the time_factor search's direct solution
             problem.use_seed(warm.pop('seed')[1])
         try:
             sol = pmp.solve(problem)
         except pmp.PlanningTimeout:
-            raise PlanningError(_out_of_time(deadline, settings, 'before the PMP shooting '
-                                             'converged')) from None
+            if deadline is not None and time.monotonic() > deadline:
+                raise PlanningError(_out_of_time(deadline, settings, 'before the PMP '
+                                                 'shooting converged')) from None
+            diag['seed_time'] = problem.seed_time
+            motion = self._direct(pd, eps, deadline, settings)
+            notes.append(f'pmp did not converge in its share of planning_timeout '
+                         f'({settings.planning_timeout:g} s, less '
+                         f'{reserve:.2g} s kept for the direct answer); '
+                         'answered by direct')
+            _direct_diagnostics(diag, motion)
+            return motion, 'direct'
         except pmp.PmpFailure as exc:
             diag['seed_time'] = problem.seed_time
             # the direct solution on the whole grid is the finest seed there is: one more
@@ -817,7 +853,7 @@ class Planner:
             # direct answer's, held between them too, rides a bending velocity boundary with
             # its nodes below it, a worse seed); the direct answer if that fails too
             try:
-                seed = solve_direct(pd, eps, deadline)
+                seed = solve_direct(pd, eps, shooting)
                 sol = pmp.ladder.from_direct(problem, seed)
             except (DirectFailure, pmp.PmpFailure, pmp.PlanningTimeout) as last:
                 motion = self._direct(pd, eps, deadline, settings)

@@ -9,6 +9,8 @@ Paths that nearly turn back (a sharp turn; a random walk's waypoints) are not sp
 spline's tangent |q'(s)| nearly vanishes there, and pmp plans through them.
 """
 
+import time
+
 import numpy as np
 import pytest
 
@@ -186,3 +188,23 @@ def test_a_singular_point_passed_on_interior_arcs_is_not_cut(arm, k, seed, eps):
     costs, limit, order = direct_converged(arm, w, eps ** 2, grids=(1000, 2000, 4000))
     assert order > 1.5, (costs, order)
     assert abs(r.cost / limit - 1) < 5e-6, (r.cost, costs, limit, r.message)
+
+
+def test_a_failing_shooting_leaves_time_for_the_direct_answer(arm):
+    """
+    The built-in arm's 200-waypoint random walk of 0.02 rad steps at eps^2 = 0.005, where
+    every shooting strategy fails (docs/limitations.md, sharp turns), with a 2 s budget:
+    the strategies ran the budget out and the request failed ('planning_timeout ran out in
+    the direct method'), although direct alone answers in about 0.5 s. The shooting now
+    stops DIRECT_RESERVE times the TOPP-RA baseline's solve time before the deadline: the
+    direct answer arrives within the budget and says why it is direct's.
+    """
+    w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
+    settings = PlannerSettings(planning_timeout=2.0)
+    t0 = time.monotonic()
+    r = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'pmp', settings)
+    assert r.success and r.method == 'direct', r.message
+    assert time.monotonic() - t0 < settings.planning_timeout
+    assert 'kept for the direct answer' in r.message or 'pmp failed' in r.message, r.message
+    alone = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
+    assert r.cost == pytest.approx(alone.cost, rel=1e-12)

@@ -248,6 +248,19 @@ def test_an_exit_onto_a_torque_limit_from_the_seed_is_only_a_guess(panda):
     assert abs(forced / plain - 1) < 1e-8, (plain, forced)
 
 
+def _walk_by_pmp(urdf, n_joints, k, seed, eps2):
+    """(model of the first n_joints joints, waypoints, result) of the k-waypoint walk
+    (random_walk_waypoints, seed) of that example-robot-data arm at eps2, 1 ms samples,
+    strict checks, answered by pmp."""
+    model = RobotModel.from_urdf_file(example_robot_urdf(urdf))
+    names = model.joint_names[:n_joints]
+    w = random_walk_waypoints(model, names, k, seed)
+    r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp',
+                            PlannerSettings(sample_period=0.001, strict_checks=True))
+    assert r.success and r.method == 'pmp', r.message
+    return model.subset(names), w, r
+
+
 def test_an_entry_that_moves_past_a_junction():
     """
     The Kinova arm (6 joints; not among the arms of the other tests): on its 8-waypoint walk
@@ -260,14 +273,8 @@ def test_an_entry_that_moves_past_a_junction():
     samples keep the strict check (cost and accelerations), and the cost is direct
     converged's.
     """
-    model = RobotModel.from_urdf_file(example_robot_urdf('kinova_description/robots/kinova.urdf'))
-    names = model.joint_names[:6]
-    w = random_walk_waypoints(model, names, 8, 0)
-    r = Planner(model).plan(names, w, 1e-3 ** 0.5, 'pmp',
-                            PlannerSettings(sample_period=0.001, strict_checks=True))
-    assert r.success and r.method == 'pmp', r.message
+    sub, w, r = _walk_by_pmp('kinova_description/robots/kinova.urdf', 6, 8, 0, 1e-3)
     assert np.all(np.diff(r.motion.t) >= 0.0)
-    sub = model.subset(names)
     costs, limit, _ = direct_converged(sub, w, 1e-3, (500, 1000, 2000))
     assert abs(r.cost / limit - 1) < 2e-6, (r.cost, costs, limit)
     tr = r.trajectory
@@ -287,18 +294,12 @@ def test_a_corner_closer_than_the_seed_resolves():
     and 2000 intervals (7e-7 apart: the grid cuts the corners differently), its corners
     as short as the optimum's, and the samples keep the strict check.
     """
-    model = RobotModel.from_urdf_file(example_robot_urdf('so_arm_description/urdf/so100.urdf'))
-    names = model.joint_names[:5]
-    w = random_walk_waypoints(model, names, 4, 0)
-    r = Planner(model).plan(names, w, 1e-4 ** 0.5, 'pmp',
-                            PlannerSettings(sample_period=0.001, strict_checks=True))
-    assert r.success and r.method == 'pmp', r.message
+    sub, w, r = _walk_by_pmp('so_arm_description/urdf/so100.urdf', 5, 4, 0, 1e-4)
     arcs = r.diagnostics['arcs']
     corners = [b - a for (k0, _, _, j0), (k, a, b, _), (k1, _, _, j1)
                in zip(arcs, arcs[1:], arcs[2:])
                if k0 == k1 == 'velocity' and k == 'interior' and j0 != j1]
     assert len(corners) == 3 and max(corners) < 1e-5, arcs
-    sub = model.subset(names)
     costs, _, _ = direct_converged(sub, w, 1e-4, (500, 1000, 2000))
     assert np.all(np.abs(r.cost / costs - 1) < 1e-6), (r.cost, costs)
 

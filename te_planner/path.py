@@ -12,6 +12,18 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 
+# the grid resolves every turn of the path: at least this many intervals per turning length
+# |q'| / |q''| for every 1000 intervals asked for (a random walk's sharpest turns have |q'|
+# down to 0.002 on a path of unit |q'| elsewhere; on the planner's 1000-interval grid
+# without it their path dynamics were 1e-5 off and no shooting converged there)
+TURN_INTERVALS = 2.0
+MIN_INTERVAL = 1e-9      # of the path length: no interval is split below it
+REFINE_SPLIT = 4         # parts an interval is split into in one round, at most
+REFINE_ROUNDS = 20
+REFINE_GROWTH = 8        # the refined grid has at most this many times the intervals,
+REFINE_MOST = 50000      # and at most this many (more only where the grid had them before)
+
+
 class JointPath:
     """
     A C2 joint path through waypoints.
@@ -45,15 +57,20 @@ class JointPath:
         return int(np.clip(np.searchsorted(self.knots, s, side='right') - 1, 0,
                            len(self.knots) - 2))
 
-    def grid(self, n_intervals, min_per_segment=4):
+    def grid(self, n_intervals, min_per_segment=4, per_turn=None):
         """
-        A grid of about n_intervals intervals on [0, length] with every knot on it.
+        A grid of about n_intervals intervals on [0, length] with every knot on it, and
+        finer where the path turns sharply.
 
         Points are spaced as s = L (1 - cos(pi xi)) / 2 for uniform xi, so they
         cluster at both ends, where a motion from or to rest has sd ~ sqrt(s) and
         s ~ t^2: the intervals there are then about uniform in time. Every knot is
         added, points closer than a third of the local spacing to a knot are
         dropped, and each waypoint segment gets at least min_per_segment intervals.
+        Then every interval longer than 1/per_turn of the path's turning length
+        |q'| / |q''| (the least at its ends and middle) is split evenly (refine_turns;
+        per_turn None: TURN_INTERVALS per 1000 of n_intervals, so that a finer grid is finer
+        at the turns too; 0: not refined).
         """
         L = self.length
         xi = np.linspace(0.0, 1.0, max(int(n_intervals), 2) + 1)
@@ -70,7 +87,45 @@ class JointPath:
                 pts.append(np.linspace(a, b, min_per_segment + 1))
         grid = np.unique(np.concatenate(pts + [self.knots]))
         grid[0], grid[-1] = 0.0, L
-        return grid
+        per_turn = TURN_INTERVALS * n_intervals / 1000.0 if per_turn is None else per_turn
+        return self.refine_turns(grid, per_turn) if per_turn else grid
+
+    def turning_length(self, s):
+        """|q'(s)| / |q''(s)|: how far along s the tangent turns by about a radian (small at
+        a sharp turn, where |q'| nearly vanishes; inf on a straight line)."""
+        d1 = np.linalg.norm(self(s, 1), axis=-1)
+        d2 = np.linalg.norm(self(s, 2), axis=-1)
+        with np.errstate(divide='ignore'):
+            return np.where(d2 > 0.0, d1 / np.where(d2 > 0.0, d2, 1.0), np.inf)
+
+    def refine_turns(self, grid, per_turn):
+        """
+        grid with every interval longer than 1/per_turn of the turning length (the least
+        of it at the interval's ends and middle) split into equal parts, at most
+        REFINE_SPLIT per round, until none is (at a sharp turn the speed along s rises and
+        falls within a few turning lengths: docs/method.md, the grid). The rounds stop
+        before an interval would fall below MIN_INTERVAL of the path length or the grid
+        would exceed REFINE_GROWTH times its size or REFINE_MOST intervals, and after
+        REFINE_ROUNDS (at an exact cusp the turning length falls to zero: the intervals
+        there shrink geometrically).
+        """
+        g = np.asarray(grid, dtype=float)
+        floor = MIN_INTERVAL * self.length
+        most = max(min(REFINE_GROWTH * (len(g) - 1), REFINE_MOST), len(g) - 1)
+        for _ in range(REFINE_ROUNDS):
+            a, b = g[:-1], g[1:]
+            at = self.turning_length(np.concatenate([g, 0.5 * (a + b)]))
+            rho = np.minimum(np.minimum(at[:len(a)], at[1:len(g)]), at[len(g):])
+            with np.errstate(divide='ignore', invalid='ignore'):
+                parts = np.ceil((b - a) * per_turn / rho)
+            parts = np.clip(np.nan_to_num(parts, nan=1.0), 1.0, REFINE_SPLIT)
+            parts[(b - a) / parts < floor] = 1.0
+            if not np.any(parts > 1.0) or len(g) - 1 + np.sum(parts - 1.0) > most:
+                break
+            new = [a[j < parts] + (b - a)[j < parts] * (j / parts[j < parts])
+                   for j in range(1, REFINE_SPLIT)]
+            g = np.unique(np.concatenate([g] + new))
+        return g
 
 
 # a waypoint where the chords before and after it point in opposite directions (their

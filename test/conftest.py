@@ -59,8 +59,9 @@ def one_joint_optimum(inertia, eps2, distance=1.0):
 
 def direct_cost(model, path, eps2, n, weights=None, exact_limits=False):
     """The direct method's cost on about n grid intervals (energy weights: diag(weights);
-    exact_limits: solve_direct's)."""
-    pd = compute_path_dynamics(model, path, path.grid(n))
+    exact_limits: solve_direct's). The grids are JointPath.grid's without its refinement
+    at sharp turns, so that the reference shares no code with that refinement."""
+    pd = compute_path_dynamics(model, path, path.grid(n, per_turn=0))
     if weights is not None:
         pd = pd.weighted(weights)
     motion = solve_direct(pd, eps2 ** 0.5, exact_limits=exact_limits)

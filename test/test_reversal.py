@@ -175,6 +175,25 @@ def test_random_walk_planned_by_pmp_against_direct(arm):
     _check_smooth_samples(arm, r)
 
 
+def test_a_walk_whose_turns_the_grid_resolves_is_planned_by_pmp(arm):
+    """
+    The 60-waypoint walk (seed 2) at eps = 0.3, whose sharpest turns have |q'| down to 0.01:
+    on the planner's grid without the turn refinement (JointPath.grid; 1021 intervals)
+    every strategy failed and direct answered 0.6 % above the optimum (18.963, against
+    18.850). On the refined grid (1184) multiple shooting converges, to the optimum of
+    direct (on grids without the refinement: 2.3e-5 above their Richardson limit; the
+    limits of refined grids of 750-4000 intervals lie within 7e-5 of it).
+    """
+    w = np.cumsum(np.random.default_rng(2).uniform(-1.0, 1.0, (60, 2)) * 0.05, axis=0)
+    r = Planner(arm).plan(arm.joint_names, w, 0.3, 'pmp',
+                          PlannerSettings(planning_timeout=60, sample_period=1e-3))
+    assert r.success and r.method == 'pmp', r.message
+    costs, limit, order = direct_converged(arm, w, 0.09, grids=(1000, 2000, 4000))
+    assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
+    assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit, r.message)
+    _check_smooth_samples(arm, r)
+
+
 @pytest.mark.parametrize('k, seed, eps', [(60, 1, 0.1), (30, 3, 0.03)])
 def test_a_singular_point_passed_on_interior_arcs_is_not_cut(arm, k, seed, eps):
     """A zero-inertia point the 150-interval seed passes near its speed there, but which

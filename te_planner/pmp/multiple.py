@@ -72,6 +72,7 @@ CORNER_ITERATIONS = 30    # next boundary, and iterations for the exit that touc
 CORNER_CLOSE = 4.0        # ratio of the close points' distances from the exit (see _corners)
 FLAT_TRIES = 3            # equal arrivals in a row that make an end segment's lam1 free
 CHORD_RATE = 0.25         # Newton keeps its Jacobian while the merit falls this fast a step
+NEWTON_MOST = 3           # Newton: at most this many times max_iter Jacobians in all
 
 
 class _Seed:
@@ -929,7 +930,11 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
     arrivals, merit). A given J serves the first step, and every Jacobian the next steps
     while the merit falls by at least CHORD_RATE a step (a Jacobian costs two shots of
-    each segment per unknown, a step about one): max_iter bounds the Jacobians. Where an
+    each segment per unknown, a step about one): max_iter bounds the Jacobians after
+    the merit last halved (far from the solution the damped steps can be short for many
+    iterations, each still descending: the built-in arm's 30-waypoint walk at eps = 0.1
+    halves its merit every 2-8 Jacobians from 2.2 and converges after 34), and
+    NEWTON_MOST max_iter all of them. Where an
     entry or exit heads for a fixed or boundary junction next to it (it would meet it
     within DROP_ROOM of the step), that junction is removed, its two segments made one,
     and so are an arc's entry and exit that head for each other, and the exit and entry
@@ -941,20 +946,22 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
     R, out = prob.residual(Z)
     if R is None:
         raise PmpFailure('a segment of the starting guess does not reach its end')
-    last, jacobians = None, 0
+    last, jacobians, since, mark = None, 0, 0, np.inf
     # steps on a kept Jacobian follow a fall of the merit by CHORD_RATE at least: a few
-    # between two new ones at most, so 3 max_iter steps is no bound in practice
-    for it in range(3 * max_iter):
+    # between two new ones at most, so 3 NEWTON_MOST max_iter steps is no bound in practice
+    for it in range(3 * NEWTON_MOST * max_iter):
         merit = float(np.max(np.abs(R / rscale)))
         if merit < tol or (merit < stall and last is not None and merit > 0.5 * last):
             return prob, Z, zscale, rscale, J, out, merit
+        if merit < 0.5 * mark:        # progress: max_iter more Jacobians from here
+            since, mark = 0, merit
         stale = J is not None and (it == 0 or merit < CHORD_RATE * last)
         last = merit
         step = _descent(prob, Z, R, J, rscale, not keep_junctions) if stale else None
         if step is None:          # no Jacobian yet, or the kept one no longer serves
-            if jacobians == max_iter:
+            if since == max_iter or jacobians == NEWTON_MOST * max_iter:
                 break
-            J, jacobians = prob.jacobian(Z, out, R, zscale), jacobians + 1
+            J, jacobians, since = prob.jacobian(Z, out, R, zscale), jacobians + 1, since + 1
             step = _descent(prob, Z, R, J, rscale, not keep_junctions)
         if isinstance(step, _Remove):
             new, keep = prob.without(*step)

@@ -58,9 +58,11 @@ GRID_LIMIT_SLACK = 1e-3
 # for the direct answer where the shooting fails (but no more than DIRECT_RESERVE_SHARE of
 # the budget: the shooting always has the rest): direct on the plan's grid (its limits
 # held between grid points) took 10-40 times the baseline on the built-in arm, the Panda
-# and the UR5 (the built-in arm's 999-waypoint walk: 1.0 s against 0.1 s)
+# and the UR5 (the built-in arm's 999-waypoint walk: 4.4 s against 0.26 s on its grid of
+# 10,251 intervals, refined at its turns; with half the default budget kept the request
+# took 9.6 of its 10 s)
 DIRECT_RESERVE = 40.0
-DIRECT_RESERVE_SHARE = 0.5
+DIRECT_RESERVE_SHARE = 0.7
 
 
 class PlanningError(ValueError):

@@ -978,7 +978,8 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
             raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
                              f'{merit:.2e})')
         Z, R, out = step
-    raise PmpFailure(f'no convergence in {max_iter} Newton iterations')
+    raise PmpFailure(f'no convergence in {jacobians} Newton iterations (the last {since} '
+                     'without halving the junction residual)')
 
 
 class _Remove(tuple):

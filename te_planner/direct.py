@@ -36,11 +36,17 @@ from .sampling import EIGHTHS, LIMIT_TOLERANCE, GridMotion
 
 # Clarabel settings tried in turn. A smaller static regularisation than the
 # default (1e-8) was the most reliable on these problems, whose grid spacing
-# spans three orders of magnitude (the grid clusters at the ends).
+# spans three orders of magnitude (the grid clusters at the ends). Last, a wider
+# equilibration (scalings within 1e-8..1e8 instead of 1e-4..1e4): on grids refined at a
+# random walk's sharp turns (spacing over six orders, speeds sd^2 over five) with
+# grid_points 4000-10000, where the others stop with InsufficientProgress (2 of the 3
+# such failures of the built-in arm's 30- and 60-waypoint walks: AlmostSolved).
 _CLARABEL_LADDER = (
     {'static_regularization_constant': 1e-11},
     {},
     {'static_regularization_constant': 1e-7, 'tol_gap_rel': 1e-7, 'tol_feas': 1e-7},
+    {'static_regularization_constant': 1e-11, 'equilibrate_max_iter': 50,
+     'equilibrate_min_scaling': 1e-8, 'equilibrate_max_scaling': 1e8},
 )
 
 

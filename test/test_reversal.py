@@ -192,6 +192,13 @@ def test_a_walk_whose_turns_the_grid_resolves_is_planned_by_pmp(arm):
     assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit, r.message)
     _check_smooth_samples(arm, r)
+    # direct on the refined grid of 4000 grid_points (4503 intervals, spacing over six
+    # orders): the conic solver stopped with InsufficientProgress in every setting of its
+    # ladder but the last; its answer lies between the optimum and the same at 1000
+    fine = Planner(arm).plan(arm.joint_names, w, 0.3, 'direct',
+                             PlannerSettings(planning_timeout=60, grid_points=4000))
+    assert fine.success, fine.message
+    assert r.cost < fine.cost < costs[0], (r.cost, fine.cost, costs)
 
 
 @pytest.mark.parametrize('k, seed, eps', [(60, 1, 0.1), (30, 3, 0.03)])

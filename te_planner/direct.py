@@ -38,9 +38,9 @@ from .sampling import EIGHTHS, LIMIT_TOLERANCE, GridMotion
 # default (1e-8) was the most reliable on these problems, whose grid spacing
 # spans three orders of magnitude (the grid clusters at the ends). Last, a wider
 # equilibration (scalings within 1e-8..1e8 instead of 1e-4..1e4): on grids refined at a
-# random walk's sharp turns (spacing over six orders, speeds sd^2 over five) with
-# grid_points 4000-10000, where the others stop with InsufficientProgress (2 of the 3
-# such failures of the built-in arm's 30- and 60-waypoint walks: AlmostSolved).
+# random walk's sharp turns with grid_points 4000-10000 (the built-in arm's 60-waypoint
+# walk: 4,503 intervals of 3.5e-7..1.2e-3), where the others stop with InsufficientProgress
+# (2 of 3 such failures of its 30- and 60-waypoint walks then end AlmostSolved).
 _CLARABEL_LADDER = (
     {'static_regularization_constant': 1e-11},
     {},

@@ -177,7 +177,7 @@ def test_random_walk_planned_by_pmp_against_direct(arm):
 
 def test_a_walk_whose_turns_the_grid_resolves_is_planned_by_pmp(arm):
     """
-    The 60-waypoint walk (seed 2) at eps = 0.3, whose sharpest turns have |q'| down to 0.01:
+    The 60-waypoint walk (seed 2) at eps = 0.3, whose sharpest turn has |q'| down to 0.008:
     on the planner's grid without the turn refinement (JointPath.grid; 1021 intervals)
     every strategy failed and direct answered 0.6 % above the optimum (18.963, against
     18.850). On the refined grid (1184) multiple shooting converges, to the optimum of
@@ -192,9 +192,9 @@ def test_a_walk_whose_turns_the_grid_resolves_is_planned_by_pmp(arm):
     assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
     assert abs(r.cost / limit - 1) < 1e-4, (r.cost, costs, limit, r.message)
     _check_smooth_samples(arm, r)
-    # direct on the refined grid of 4000 grid_points (4503 intervals, spacing over six
-    # orders): the conic solver stopped with InsufficientProgress in every setting of its
-    # ladder but the last; its answer lies between the optimum and the same at 1000
+    # direct on the refined grid of 4000 grid_points (4503 intervals): the conic solver
+    # stopped with InsufficientProgress in every setting of its ladder but the last; its
+    # answer lies between the optimum and direct's on 1000 unrefined grid points
     fine = Planner(arm).plan(arm.joint_names, w, 0.3, 'direct',
                              PlannerSettings(planning_timeout=60, grid_points=4000))
     assert fine.success, fine.message

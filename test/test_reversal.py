@@ -219,11 +219,13 @@ def test_a_singular_point_passed_on_interior_arcs_is_not_cut(arm, k, seed, eps):
 def test_a_failing_shooting_leaves_time_for_the_direct_answer(arm):
     """
     The built-in arm's 200-waypoint random walk of 0.02 rad steps at eps^2 = 0.005, where
-    every shooting strategy fails (docs/limitations.md, sharp turns), with a 2 s budget:
-    the strategies ran the budget out and the request failed ('planning_timeout ran out in
-    the direct method'), although direct alone answers in about 0.5 s. The shooting now
-    stops DIRECT_RESERVE times the TOPP-RA baseline's solve time before the deadline: the
-    direct answer arrives within the budget and says why it is direct's.
+    every strategy from the seed fails and only the shot from the direct solution converges,
+    after about 5 s (docs/limitations.md, sharp turns), with a 2 s budget: the strategies
+    ran the budget out and the request failed ('planning_timeout ran out in the direct
+    method'), although direct alone answers in about 0.5 s. The shooting now stops
+    DIRECT_RESERVE times the TOPP-RA baseline's solve time (at most DIRECT_RESERVE_SHARE of
+    the budget) before the deadline: the direct answer arrives within the budget and says
+    why it is direct's.
     """
     w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
     settings = PlannerSettings(planning_timeout=2.0)

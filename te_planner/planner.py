@@ -834,20 +834,23 @@ class Planner:
                               tol=settings.tolerance, warm=warm.get('state'))
         if warm.get('seed', (None,))[0] == eps:      # the time_factor search's direct solution
             problem.use_seed(warm.pop('seed')[1])
+
+        def by_direct(why):
+            diag['seed_time'] = problem.seed_time
+            motion = self._direct(pd, eps, deadline, settings)
+            notes.append(f'{why}; answered by direct')
+            _direct_diagnostics(diag, motion)
+            return motion, 'direct'
+
         try:
             sol = pmp.solve(problem)
         except pmp.PlanningTimeout:
             if deadline is not None and time.monotonic() > deadline:
                 raise PlanningError(_out_of_time(deadline, settings, 'before the PMP '
                                                  'shooting converged')) from None
-            diag['seed_time'] = problem.seed_time
-            motion = self._direct(pd, eps, deadline, settings)
-            notes.append(f'pmp did not converge in its share of planning_timeout '
-                         f'({settings.planning_timeout:g} s, less '
-                         f'{reserve:.2g} s kept for the direct answer); '
-                         'answered by direct')
-            _direct_diagnostics(diag, motion)
-            return motion, 'direct'
+            return by_direct(f'pmp did not converge in its share of planning_timeout '
+                             f'({settings.planning_timeout:g} s, less {reserve:.2g} s kept '
+                             'for the direct answer)')
         except pmp.PmpFailure as exc:
             diag['seed_time'] = problem.seed_time
             # the direct solution on the whole grid is the finest seed there is: one more
@@ -858,11 +861,7 @@ class Planner:
                 seed = solve_direct(pd, eps, shooting)
                 sol = pmp.ladder.from_direct(problem, seed)
             except (DirectFailure, pmp.PmpFailure, pmp.PlanningTimeout) as last:
-                motion = self._direct(pd, eps, deadline, settings)
-                notes.append(f'pmp failed ({exc}; from the direct solution: {last}); answered '
-                             'by direct')
-                _direct_diagnostics(diag, motion)
-                return motion, 'direct'
+                return by_direct(f'pmp failed ({exc}; from the direct solution: {last})')
             sol.failed = [str(exc)]
         if sol.failed:
             notes.append('before it: ' + '; '.join(sol.failed))

@@ -683,3 +683,39 @@ def test_answers_keep_the_limits_between_grid_points(panda, ur5, robot, k, seed,
         at_nodes = (solve_direct(r.path_dynamics, eps) if method == 'direct' else
                     solve_time_optimal(r.path, r.path_dynamics))
         assert excess(at_nodes) > 1e-3
+
+
+def test_the_sparse_jacobian_is_column_by_column_finite_differences(panda, monkeypatch):
+    """
+    Multiple shooting's Jacobian (each column perturbs only the segments its unknown
+    moves, and only the rows of the junctions those segments arrive at and its own are
+    formed, all at once) against finite differences of the whole residual, one unknown at
+    a time, at every Jacobian of a solve whose junctions include velocity-arc entries,
+    exits and boundary ones: the same numbers (the segments not moved arrive where they
+    did, so the other rows differ by exactly zero).
+    """
+    names = panda.joint_names[:7]
+    w = panda_sine_waypoints(panda.subset(names))
+    seen, jacobian = [], multiple._Problem.jacobian
+
+    def checked(prob, Z, out, R, zscale):
+        J = jacobian(prob, Z, out, R, zscale)
+        dense = np.zeros((prob.nz, prob.nz))
+        for c in range(prob.nz):
+            for sign in (1.0, -1.0):
+                Zc = Z.copy()
+                Zc[c] += sign * multiple._FD_STEP * zscale[c]
+                Rc, _ = prob.residual(Zc)
+                if Rc is not None:
+                    dense[:, c] = (Rc - R) / (sign * multiple._FD_STEP * zscale[c])
+                    break
+        seen.append((prob, np.max(np.abs(J.toarray() - dense)), np.max(np.abs(dense))))
+        return J
+    monkeypatch.setattr(multiple._Problem, 'jacobian', checked)
+    r = Planner(panda).plan(names, w, 0.005 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp' and 'velocity arcs' in r.diagnostics['shooting']
+    kinds = {kind for prob, _, _ in seen for _, kind, _ in prob.nodes}
+    assert {multiple.FIXED, multiple.ENTRY, multiple.EXIT, multiple.BOUNDARY} <= kinds, kinds
+    assert len(seen) >= 2
+    for prob, diff, scale in seen:
+        assert diff == 0.0 and scale > 0, (prob.M, diff, scale)

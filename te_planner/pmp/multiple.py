@@ -188,6 +188,13 @@ class _Problem:
         self._s = np.array([s for s, _, _ in self.nodes], dtype=float)
         moves = np.array([kind == ENTRY or kind in EXITS for kind in kinds] + [False])
         self._pos_col = np.where(moves, np.append(first, 0), -1)
+        # per junction 1..M-1 (for _batch_rows): fixed (1..M-2), its first unknown's
+        # column, and its residual rows (the first; the second where it has two)
+        self._fixed = np.array([kind in FIXEDS for kind in kinds], dtype=bool)
+        self._first = first
+        self._two = np.append(~on, True)
+        self._row_first = np.append(first - 1, self.nz - 2)
+        self._row_second = self._row_first[self._two] + 1
 
     def column_junction(self, c):
         """Junction (1..M-2) whose unknown column c is; 0 and M-1 for lam1_0, lam1_T."""
@@ -342,100 +349,138 @@ class _Problem:
         prob.shots = self.shots
         return prob, keep
 
+    def _batch_rows(self, I, A, B, Z1, Z2, Zfull):
+        """
+        Residual rows (P, 2) of junctions I (P,) from the arrivals A (P, 6) of their
+        segments I - 1, with B the backward segment's (for the meeting) and Z1, Z2 the
+        junction's unknowns (second: none for a boundary junction); the same as rows(),
+        elementwise for the fixed junctions and the meeting, by rows() for the others
+        (Zfull(p): the whole Z of pair p). Rows of a pair pushed off its boundary are NaN.
+        """
+        out = np.empty((len(I), 2))
+        meet = I == self.M - 1
+        fixed = np.zeros(len(I), dtype=bool)
+        fixed[~meet] = self._fixed[I[~meet] - 1]
+        out[fixed, 0] = A[fixed, 2] - Z1[fixed]
+        out[fixed, 1] = A[fixed, 5] - Z2[fixed]
+        out[meet, 0] = A[meet, 2] - B[meet, 2]
+        out[meet, 1] = A[meet, 5] - B[meet, 5]
+        for p in np.flatnonzero(~fixed & ~meet):
+            r = self.rows(int(I[p]), A[p], Zfull(p), B[p])
+            out[p] = np.nan if r is None else (r[0], r[-1])
+        return out
+
     def residual(self, Z, out=None):
         """(R, arrivals); R is None if a segment does not reach its end."""
         if out is None:
             out = self.shoot(self.arrays(Z))
         if not np.all(self.reached(out)):
             return None, out
+        I = np.arange(1, self.M)
+        first = np.append(self._first, 0)
+        rows = self._batch_rows(I, out[:-1], np.broadcast_to(out[-1], (self.M - 1, 6)),
+                                Z[first], Z[np.minimum(first + 1, self.nz - 1)],
+                                lambda p: Z)
+        if np.isnan(rows).any():
+            return None, out
         R = np.empty(self.nz)
-        for i in range(1, self.M):
-            r = self.rows(i, out[i - 1], Z, out[-1])
-            if r is None:
-                return None, out
-            R[self.row_junction == i] = r
+        R[self._row_first] = rows[:, 0]
+        R[self._row_second] = rows[self._two, 1]
         return R, out
 
-    def _perturb(self, arrays, r, c, sg, Zc):
-        """Row r of the segment arrays (segment sg) as at Zc, which moves only column c."""
-        kind, back, joint, s0, a, lam2, lam1, target = arrays
-        i = self.column_junction(c)
-        if i == 0 or i == self.M - 1:
-            if (self.start if i == 0 else self.end) is None:
-                lam1[r] = Zc[c]
-            else:
-                lam2[r] = Zc[c] if i == 0 else -Zc[c]
-            return
-        c0, _ = self.cols[i - 1]
-        if sg == i - 1:                  # the previous segment: its target is this position
-            target[r] = Zc[c]
-        elif self.nodes[i - 1][1] == BOUNDARY:
-            lam2[r] = Zc[c]
-        elif c == c0:
-            a[r] = Zc[c]
-        else:
-            lam2[r] = Zc[c]
-
-    def moved_by(self, c):
-        """The segments whose start or end column c moves."""
-        i = self.column_junction(c)
-        if i in (0, self.M - 1):
-            return [i]
-        kind = self.nodes[i - 1][1]
-        if (kind == ENTRY or kind in EXITS) and c == self.cols[i - 1][0]:
-            return [i - 1, i]              # the position is the previous segment's target
-        return [i]
-
     def jacobian(self, Z, out, R, zscale):
-        """Finite differences of R in every unknown (forward, or backward where a forward
-        step makes a segment fail), all perturbed segments shot in one call."""
+        """
+        Finite differences of R in every unknown (forward, or backward where a forward
+        step makes a segment fail), all perturbed segments shot in one call.
+
+        Column c (of junction i, 0 for lam1_0, M-1 for lam1_T) moves segment i (and
+        segment i-1, whose target it is, where it is an entry's or exit's position), so
+        it changes the rows of junctions i and i+1 only (those in 1..M-1).
+        """
+        M, nz = self.M, self.nz
         base = self.arrays(Z)
-        entries = {}            # (row, column): value
-        todo = list(range(self.nz))
+        cj = np.concatenate([[0], self.row_junction[:-2], [M - 1]])     # junction of column
+        is_pos = np.zeros(nz, dtype=bool)
+        is_pos[self._pos_col[self._pos_col >= 0]] = True
+        lam_end = {0: self.start is None, M - 1: self.end is None}
+        kind_b = np.array([kind == BOUNDARY for _, kind, _ in self.nodes[:-1]] + [False])
+        first = np.append(self._first, 0)
+        done_r, done_c, done_v = [], [], []
+        todo = np.arange(nz)
         for sign in (1.0, -1.0):
-            runs = [(c, sg) for c in todo for sg in self.moved_by(c)]
-            Zs = {}
-            for c in todo:
-                Zs[c] = Z.copy()
-                Zs[c][c] += sign * _FD_STEP * zscale[c]
-            picked = np.array([sg for _, sg in runs], dtype=int)
-            arrays = tuple(x[picked].copy() for x in base)
-            for r, (c, sg) in enumerate(runs):
-                self._perturb(arrays, r, c, sg, Zs[c])
+            i, pos = cj[todo], is_pos[todo]
+            h = sign * _FD_STEP * zscale[todo]
+            Zc = Z[todo] + h
+            # the runs: per column, segment i-1 (positions only), then segment i
+            nr = 1 + pos.astype(int)
+            off = np.concatenate([[0], np.cumsum(nr)[:-1]])
+            own, prev = off + pos, off
+            seg = np.empty(int(nr.sum()), dtype=int)
+            seg[own], seg[prev[pos]] = i, i[pos] - 1
+            col = np.repeat(np.arange(len(todo)), nr)      # index into todo of each run
+            arrays = tuple(x[seg].copy() for x in base)
+            _, _, _, _, a, lam2, lam1, target = arrays
+            rc, ri, rz = todo[col], i[col], Zc[col]
+            ends = (ri == 0) | (ri == M - 1)
+            for e in (0, M - 1):
+                at = ri == e
+                if lam_end[e]:
+                    lam1[at] = rz[at]
+                else:
+                    lam2[at] = rz[at] if e == 0 else -rz[at]
+            inner = ~ends
+            tgt = inner & (seg == ri - 1)
+            bnd = inner & ~tgt & kind_b[np.clip(ri - 1, 0, M - 2)]
+            c0 = first[np.clip(ri - 1, 0, M - 2)]
+            at_a = inner & ~tgt & ~bnd & (rc == c0)
+            at_l = inner & ~tgt & (bnd | (rc != c0))
+            target[tgt], a[at_a], lam2[at_l] = rz[tgt], rz[at_a], rz[at_l]
             res = self.shoot(arrays)
             ok = self.reached(res)
-            new_arrivals = {}
-            for (c, sg), row, fine in zip(runs, res, ok):
-                new_arrivals.setdefault(c, {})[sg] = row if fine else None
-            failed = []
-            for c in todo:
-                moved = new_arrivals[c]
-                if any(row is None for row in moved.values()):
-                    failed.append(c)
-                    continue
-                arr = out.copy()
-                for sg, row in moved.items():
-                    arr[sg] = row
-                h = sign * _FD_STEP * zscale[c]
-                touched = {self.column_junction(c)} | {min(sg + 1, self.M - 1) for sg in moved}
-                touched.discard(0)
-                good = True
-                for i in sorted(touched):
-                    r = self.rows(i, arr[i - 1], Zs[c], arr[-1])
-                    if r is None:
-                        good = False
-                        break
-                    rows = np.flatnonzero(self.row_junction == i)
-                    for k, v in zip(rows, (r - R[rows]) / h):
-                        if v != 0.0:
-                            entries[int(k), c] = v
-                if not good:
-                    failed.append(c)
-            todo = failed
-            if not todo:
-                rc = np.array(list(entries), dtype=int).reshape(-1, 2)
-                return sparse.csc_matrix((np.fromiter(entries.values(), float, len(entries)),
-                                          (rc[:, 0], rc[:, 1])), shape=(self.nz, self.nz))
+            good = ok[own] & np.where(pos, ok[prev], True)
+            # pairs (column, junction j): j = i (not for lam1_0), j = i + 1 (up to M-1)
+            k1 = np.flatnonzero(i >= 1)
+            k2 = np.flatnonzero(i <= M - 2)
+            K_ = np.concatenate([k1, k2])
+            J_ = np.concatenate([i[k1], i[k2] + 1])
+            order = np.lexsort((J_, K_))
+            K_, J_ = K_[order], J_[order]
+            A = np.where(((J_ == i[K_]) & pos[K_])[:, None], res[prev[K_]], out[J_ - 1])
+            A = np.where((J_ == i[K_] + 1)[:, None], res[own[K_]], A)
+            last = todo[K_] == nz - 1
+            B = np.where(last[:, None], res[own[K_]], out[M - 1])
+            fj = first[np.clip(J_ - 1, 0, M - 2)]
+            cK = todo[K_]
+            Z1 = np.where(cK == fj, Zc[K_], Z[fj])
+            Z2 = np.where(cK == fj + 1, Zc[K_], Z[np.minimum(fj + 1, nz - 1)])
+
+            def full(p):
+                Zp = Z.copy()
+                Zp[cK[p]] = Zc[K_[p]]
+                return Zp
+            rows = self._batch_rows(J_, A, B, Z1, Z2, full)
+            bad = np.zeros(len(todo), dtype=bool)
+            bad[K_[np.isnan(rows).any(axis=1)]] = True
+            good &= ~bad
+            keep = good[K_]
+            K_, J_, rows = K_[keep], J_[keep], rows[keep]
+            two = self._two[J_ - 1]
+            r0 = self._row_first[J_ - 1]
+            # rows in order: each pair's first, then its second where it has one
+            rr = np.stack([r0, r0 + 1], axis=1)
+            mask = np.stack([np.ones_like(two), two], axis=1)
+            rr, vv = rr[mask], ((rows - R[np.minimum(np.stack([r0, r0 + 1], axis=1),
+                                                   nz - 1)]) / h[K_][:, None])[mask]
+            cc = np.repeat(todo[K_], mask.sum(axis=1))
+            nonzero = vv != 0.0
+            done_r.append(rr[nonzero])
+            done_c.append(cc[nonzero])
+            done_v.append(vv[nonzero])
+            todo = todo[~good]
+            if not todo.size:
+                return sparse.csc_matrix((np.concatenate(done_v), (np.concatenate(done_r),
+                                                                   np.concatenate(done_c))),
+                                         shape=(nz, nz))
         raise PmpFailure('a segment fails on both sides of the current iterate')
 
 

@@ -56,13 +56,15 @@ class _PathDynamicsConstraint(LinearConstraint):
     that point), linear in stage i's (u, x) like the limits at its ends: toppra's
     interpolation scheme is the pair theta = 0, 1. Torques are held at theta = 0, 1/2, 1
     and at the thetas of ``extra`` ((N,) arrays, one theta per interval each), the speed
-    at the nodes (x bound) and every eighth of every interval (rows x(theta) / xv <= 1).
+    at the nodes (x bound), every eighth of every interval and the thetas of ``extra``
+    (rows x(theta) / xv <= 1).
     """
 
-    def __init__(self, pd, extra=None):
+    def __init__(self, pd, extra=None, scale=1.0):
         super().__init__()
         self._pd = pd
         self._extra = extra             # None: the limits at the grid points only
+        self._scale = scale             # toppra's (u, x) are scale times (sdd, sd^2)
         self.identical = True
         self.set_discretization_type(DiscretizationType.Interpolation)
 
@@ -94,27 +96,47 @@ class _PathDynamicsConstraint(LinearConstraint):
         F = np.kron(np.eye(P), np.vstack([np.eye(n), -np.eye(n)]))
         g = np.tile(np.concatenate([pd.tau_hi, -pd.tau_lo]), P)
         if pd.v_max is not None and self._extra is not None:
-            # x(theta) / xv(s_theta) <= 1 at the eighths
-            theta = EIGHTHS
+            # x(theta) / xv(s_theta) <= 1 at the eighths and at the thetas of extra
+            theta = np.column_stack([np.tile(EIGHTHS, (N, 1))] + list(self._extra))
             s = (pd.s[:-1, None] + theta * h[:, None]).ravel()
-            inv = np.zeros((N + 1, theta.size))
+            P = theta.shape[1]
+            inv = np.zeros((N + 1, P))
             with np.errstate(divide='ignore'):
-                inv[:-1] = np.minimum(1.0 / pd.x_max_velocity(s), 1e12).reshape(N, -1)
-            a = np.hstack([a, inv * np.concatenate([2 * h, [0.0]])[:, None] * theta])
+                inv[:-1] = np.minimum(1.0 / pd.x_max_velocity(s), 1e12).reshape(N, P)
+            a = np.hstack([a, inv * np.vstack([2 * h[:, None] * theta, np.zeros((1, P))])])
             b = np.hstack([b, inv])
             c = np.hstack([c, np.zeros_like(inv)])
-            F = np.block([[F, np.zeros((F.shape[0], theta.size))],
-                          [np.zeros((theta.size, F.shape[1])), np.eye(theta.size)]])
-            g = np.concatenate([g, np.ones(theta.size)])
+            F = np.block([[F, np.zeros((F.shape[0], P))],
+                          [np.zeros((P, F.shape[1])), np.eye(P)]])
+            g = np.concatenate([g, np.ones(P)])
         xb = pd.x_max_velocity()
         xbound = np.column_stack([np.zeros_like(xb), np.minimum(xb, 1e12)])
-        return a, b, c, F, g, None, xbound  # toppra's order: ..., ubound, xbound
+        k = self._scale
+        # toppra's order: ..., ubound, xbound
+        return a / k, b / k, c, F, g, None, xbound * k
+
+
+def _speed_scale(pd):
+    """
+    1 / the median over the grid of the largest sd^2 at which the arm can cruise (sdd = 0)
+    within its torque and velocity limits: toppra's LP tolerances are absolute, and
+    where sd^2 is far from 1 they can make a feasible path look not controllable (the
+    finger_edu of example-robot-data, inertia along the path down to 1e-7 and sd^2 about
+    300: every controllable set collapsed to sd = 0 on the default grid); its (sdd, sd^2)
+    are then scaled by this (the same LP, a time unit of sqrt of it).
+    """
+    with np.errstate(divide='ignore', invalid='ignore'):
+        room = np.where(pd.b > 0, (pd.tau_hi - pd.g) / pd.b,
+                        np.where(pd.b < 0, (pd.tau_lo - pd.g) / pd.b, np.inf))
+        x = np.minimum(np.min(room, axis=1), pd.x_max_velocity())
+    x = x[np.isfinite(x) & (x > 0)]
+    return 1.0 / float(np.median(x)) if x.size else 1.0
 
 
 # the motion's torques and speeds are checked at CHECK_POINTS of every interval; where one
 # is beyond a limit by more than LIMIT_TOLERANCE (relative) TOPP-RA runs with the interior
 # points, then with the worst point of every interval added, CHECK_ROUNDS times at most
-CHECK_POINTS = np.arange(1, 16) / 16.0
+CHECK_POINTS = np.arange(1, 32) / 32.0
 CHECK_ROUNDS = 2
 
 
@@ -133,18 +155,22 @@ def solve_time_optimal(path, pd, exact_limits=False, at_nodes=None):
     and its motion as a guess). Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA
     finds the path not controllable (no admissible motion).
     """
-    extra = None
+    extra, scales = None, [1.0, _speed_scale(pd)]
     for rounds in range(CHECK_ROUNDS + 2 if exact_limits else 1):
         if rounds == 0 and at_nodes is not None:
             motion = at_nodes
         else:
-            algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd, extra)],
-                                           _PathAdapter(path), gridpoints=pd.s,
-                                           solver_wrapper='seidel')
-            _, sd, _ = algo.compute_parameterization(0.0, 0.0)
-            if sd is None or not np.all(np.isfinite(sd)):
+            for k in scales:
+                algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd, extra, k)],
+                                               _PathAdapter(path), gridpoints=pd.s,
+                                               solver_wrapper='seidel')
+                _, sd, _ = algo.compute_parameterization(0.0, 0.0)
+                if sd is not None and np.all(np.isfinite(sd)):
+                    scales = [k]            # the later rounds in the scale that worked
+                    break
+            else:
                 return None
-            x = sd ** 2
+            x = sd ** 2 / k
             x[0] = x[-1] = 0.0
             motion = GridMotion(pd.s, x)
         if not exact_limits:

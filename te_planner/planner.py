@@ -31,7 +31,7 @@ from .model import ModelError
 from .path import JointPath, JointPaths, reversals
 from .path_dynamics import compute_path_dynamics
 from . import pmp
-from .sampling import JoinedMotion, check_samples, sample_trajectory
+from .sampling import LIMIT_TOLERANCE, JoinedMotion, check_samples, sample_trajectory
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
@@ -168,11 +168,25 @@ class Deadline:
         return self._value() - now
 
 
-def _direct_diagnostics(diag, motion):
-    """What a direct answer reports: its solver status and how it kept its limits."""
+def _direct_diagnostics(diag, motion, notes):
+    """What a direct answer reports: its solver status and how it kept its limits (in the
+    message too where its last check round left them passed by more than
+    LIMIT_TOLERANCE)."""
     diag.update(direct_solver_status=motion.solver_status,
                 direct_check_rounds=motion.check_rounds,
                 direct_limit_excess=motion.limit_excess)
+    left = _limits_left(motion)
+    if left:
+        notes.append('limits kept inside the grid intervals' + left)
+
+
+def _limits_left(motion):
+    """', to within ...' where a motion whose limits were checked inside its grid
+    intervals still passes one by more than LIMIT_TOLERANCE there, else ''."""
+    if motion.limit_excess <= LIMIT_TOLERANCE:
+        return ''
+    return (f', to within {motion.limit_excess:.2g} (relative) after its last check round '
+            '(raise grid_points for less)')
 
 
 def _out_of_time(deadline, settings, what):
@@ -726,15 +740,15 @@ class Planner:
                 return base.topp, 'toppra', d, n
             d.update(toppra_check_rounds=motion.check_rounds,
                      toppra_limit_excess=motion.limit_excess)
-            n.append(f'limits kept inside the grid intervals too (TOPP-RA with them at the '
-                     f'grid points only, the time-optimal baseline of other plans: '
-                     f'{_fmt(base.topp.duration)} s)')
+            n.append(f'limits kept inside the grid intervals too{_limits_left(motion)} '
+                     f'(TOPP-RA with them at the grid points only, the time-optimal baseline '
+                     f'of other plans: {_fmt(base.topp.duration)} s)')
             return motion, 'toppra', d, n
         if method == 'pmp':
             motion, used = self._pmp(base, e, settings, deadline, d, n, warm)
             return motion, used, d, n
         motion = self._direct(base.pd_e, e, deadline, settings)
-        _direct_diagnostics(d, motion)
+        _direct_diagnostics(d, motion, n)
         return motion, 'direct', d, n
 
     # ----------------------------------------------------------- time factor
@@ -839,7 +853,7 @@ class Planner:
             diag['seed_time'] = problem.seed_time
             motion = self._direct(pd, eps, deadline, settings)
             notes.append(f'{why}; answered by direct')
-            _direct_diagnostics(diag, motion)
+            _direct_diagnostics(diag, motion, notes)
             return motion, 'direct'
 
         try:

@@ -719,3 +719,74 @@ def test_the_sparse_jacobian_is_column_by_column_finite_differences(panda, monke
     assert len(seen) >= 2
     for prob, diff, scale in seen:
         assert diff == 0.0 and scale > 0, (prob.M, diff, scale)
+
+
+def test_a_toppra_answer_keeps_the_speed_at_its_check_points():
+    """
+    The Kinova arm on example-robot-data's ANYmal, a 25-waypoint walk (found by a sweep of
+    arms the other tests do not use): the speed limit curve of the TOPP-RA answer bends
+    between the eighths of its intervals, where its velocity rows were (the check rounds
+    added the worst check points for the torques only), and the answer passed joint 3's
+    velocity limit by 2.8e-4 after its last round while its message said the limits were
+    kept. With the speed held at the added points too it keeps them within 1e-4.
+    """
+    from te_planner.sampling import sample_trajectory
+    model = RobotModel.from_urdf_file(
+        example_robot_urdf('anymal_b_simple_description/robots/anymal-kinova.urdf'))
+    names = [f'j2s6s200_joint_{i}' for i in range(1, 7)]
+    sub = model.subset(names)
+    r = Planner(model).plan(names, random_walk_waypoints(model, names, 25, 1441), 0.0,
+                            'toppra')
+    assert r.success and r.method == 'toppra', r.message
+    tr = sample_trajectory(sub, r.path, r.motion, 2e-4)
+    excess = max(np.max(np.abs(tr.tau) / sub.torque_limits),
+                 np.max(np.abs(tr.qd) / sub.velocity_limits)) - 1.0
+    assert excess < 1e-4 and r.diagnostics['toppra_limit_excess'] < 1e-4, (excess, r.message)
+
+
+@pytest.mark.parametrize('method', ['toppra', 'direct'])
+def test_limits_left_passed_by_the_last_check_round_are_in_the_message(panda, method,
+                                                                       monkeypatch):
+    """
+    Where the last check round of a TOPP-RA or direct answer leaves a limit passed inside
+    a grid interval by more than the checks' tolerance, the message says by how much
+    (rather than that the limits are kept): no check round after the first here.
+    """
+    from te_planner import baseline, direct
+    monkeypatch.setattr(baseline if method == 'toppra' else direct, 'CHECK_ROUNDS', 0)
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 20, 20)
+    r = Planner(panda).plan(names, w, 0.0 if method == 'toppra' else 1e-5 ** 0.5, method)
+    assert r.success and r.method == method, r.message
+    left = r.diagnostics[f'{method}_limit_excess']
+    assert left > 1e-4 and f'to within {left:.2g} (relative) after its last check round' \
+        in r.message, (left, r.message)
+    assert 'limits kept inside the grid intervals' in r.message
+    monkeypatch.undo()
+    r = Planner(panda).plan(names, w, 0.0 if method == 'toppra' else 1e-5 ** 0.5, method)
+    assert r.diagnostics[f'{method}_limit_excess'] <= 1e-4 and 'to within' not in r.message
+
+
+def test_a_light_arm_is_not_called_not_controllable():
+    """
+    example-robot-data's finger_edu (inertia along the path down to 1e-7, sd^2 about 300 at
+    its torque limits of 2 N m) on a 3-waypoint walk: toppra's LP tolerances are absolute,
+    and every controllable set collapsed to sd = 0 ('not controllable') on every grid.
+    TOPP-RA runs again in a scaled time unit where that happens: the path is planned, by
+    pmp at the default grid, at most at direct's cost on the same grid, and its time is
+    the TOPP-RA time within 0.1 %.
+    """
+    model = RobotModel.from_urdf_file(
+        example_robot_urdf('finger_edu_description/robots/finger_edu.urdf'),
+        torque_limits=[2.0] * 3)
+    w = random_walk_waypoints(model, model.joint_names, 3, 2)
+    planner = Planner(model)
+    t = planner.plan(model.joint_names, w, 0.0, 'toppra')
+    r = planner.plan(model.joint_names, w, 0.05, 'pmp')
+    d = planner.plan(model.joint_names, w, 0.05, 'direct')
+    assert t.success and r.success and d.success, (t.message, r.message, d.message)
+    assert r.method == 'pmp' and r.cost <= d.cost * (1 + 1e-6), (r.cost, d.cost)
+    assert abs(r.motion_time / t.motion_time - 1) < 1e-3, (t.motion_time, r.message)
+    tr = r.trajectory
+    tau = np.array([model.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
+    assert np.max(np.abs(tau - tr.tau)) < 1e-9 * 2.0

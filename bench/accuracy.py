@@ -14,16 +14,14 @@ Run: .venv/bin/python bench/accuracy.py [--grids 1000 2000 4000 8000]
 """
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
-from te_planner.examples import panda_sine_waypoints
-from te_planner.model import RobotModel, example_robot_urdf
-from te_planner.planner import Planner, PlannerSettings
+from te_planner.planner import PlannerSettings
 from te_planner.pmp import warm_up
 
-ROBOTS = (('panda', 'panda_description/urdf/panda.urdf', 7),
-          ('ur5', 'ur_description/urdf/ur5_robot.urdf', 6))
+from scaling import sine_cases
 
 
 def richardson(costs):
@@ -45,31 +43,25 @@ def main():
     print(f'{"robot":>6} {"K":>4} {"eps^2":>7} {"pmp ms":>7} {"pmp err":>9} '
           + ' '.join(f'{"d" + str(g) + " ms":>9} {"err":>8}' for g in args.grids)
           + f' {"order":>5} {"finest/pmp":>10}  pmp used')
-    for robot, urdf, n in ROBOTS:
-        model = RobotModel.from_urdf_file(example_robot_urdf(urdf))
-        names = model.joint_names[:n]
-        planner = Planner(model)
-        for k in args.waypoints:
-            w = panda_sine_waypoints(model.subset(names), k)
-            for eps2 in args.eps2:
-                eps = eps2 ** 0.5
-                base = PlannerSettings(sample_period=0.001, planning_timeout=600.0)
-                p = planner.plan(names, w, eps, 'pmp', base)
-                d = [planner.plan(names, w, eps, 'direct',
-                                  PlannerSettings(sample_period=0.001, planning_timeout=600.0,
-                                                  grid_points=g)) for g in args.grids]
-                if not (p.success and all(r.success for r in d)):
-                    print(f'{robot:>6} {k:4d} {eps2:7g}  failed: '
-                          + '; '.join(r.message[:80] for r in [p] + d if not r.success))
-                    continue
-                limit, order = richardson(np.array([r.cost for r in d]))
-                err = [abs(r.cost / limit - 1.0) for r in d]
-                print(f'{robot:>6} {k:4d} {eps2:7g} {1e3 * p.planning_time:7.0f} '
-                      f'{abs(p.cost / limit - 1.0):9.1e} '
-                      + ' '.join(f'{1e3 * r.planning_time:9.0f} {e:8.1e}'
-                                 for r, e in zip(d, err))
-                      + f' {order:5.2f} {d[-1].planning_time / p.planning_time:10.1f}  '
-                      f'{p.method}', flush=True)
+    for robot, planner, names, k, w in sine_cases(args.waypoints):
+        for eps2 in args.eps2:
+            eps = eps2 ** 0.5
+            base = PlannerSettings(sample_period=0.001, planning_timeout=600.0)
+            p = planner.plan(names, w, eps, 'pmp', base)
+            d = [planner.plan(names, w, eps, 'direct', replace(base, grid_points=g))
+                 for g in args.grids]
+            if not (p.success and all(r.success for r in d)):
+                print(f'{robot:>6} {k:4d} {eps2:7g}  failed: '
+                      + '; '.join(r.message[:80] for r in [p] + d if not r.success))
+                continue
+            limit, order = richardson(np.array([r.cost for r in d]))
+            err = [abs(r.cost / limit - 1.0) for r in d]
+            print(f'{robot:>6} {k:4d} {eps2:7g} {1e3 * p.planning_time:7.0f} '
+                  f'{abs(p.cost / limit - 1.0):9.1e} '
+                  + ' '.join(f'{1e3 * r.planning_time:9.0f} {e:8.1e}'
+                             for r, e in zip(d, err))
+                  + f' {order:5.2f} {d[-1].planning_time / p.planning_time:10.1f}  '
+                  f'{p.method}', flush=True)
 
 
 if __name__ == '__main__':

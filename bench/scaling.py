@@ -38,6 +38,17 @@ def timed(planner, names, w, requests, settings, repeats):
     return [statistics.median(t) for t in times], last
 
 
+def sine_cases(waypoints):
+    """(robot, planner, joint names, K, waypoints) of table A's paths: each robot's smooth
+    path of K waypoints for each K of waypoints."""
+    for robot, urdf, n in ROBOTS:
+        model = RobotModel.from_urdf_file(example_robot_urdf(urdf))
+        names = model.joint_names[:n]
+        planner = Planner(model)
+        for k in waypoints:
+            yield robot, planner, names, k, panda_sine_waypoints(model.subset(names), k)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--waypoints', type=int, nargs='*', default=[5, 10, 50, 200, 1000])
@@ -51,24 +62,19 @@ def main():
           f'median of {args.repeats}; 1 run above 200 waypoints)')
     print(f'{"robot":>6} {"K":>5} {"eps^2":>7} {"toppra":>8} {"pmp":>8} {"direct":>8} '
           f'{"pmp/toppra":>10} {"direct/pmp":>10}  answered by')
-    for robot, urdf, n in ROBOTS:
-        model = RobotModel.from_urdf_file(example_robot_urdf(urdf))
-        names = model.joint_names[:n]
-        planner = Planner(model)
-        for k in args.waypoints:
-            w = panda_sine_waypoints(model.subset(names), k)
-            reps = args.repeats if k <= 200 else 1
-            for eps2 in args.eps2:
-                eps = eps2 ** 0.5
-                (t_to, t_pmp, t_dir), (_, r, _) = timed(
-                    planner, names, w, [(0.0, 'toppra'), (eps, 'pmp'), (eps, 'direct')],
-                    settings, reps)
-                how = f' ({r.diagnostics["shooting"]})' if r.method == 'pmp' else ''
-                print(f'{robot:>6} {k:5d} {eps2:7g} {1e3 * t_to:8.0f} {1e3 * t_pmp:8.0f} '
-                      f'{1e3 * t_dir:8.0f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f}  '
-                      f'{r.method}{how}', flush=True)
-                if r.success:
-                    stages.append((robot, k, eps2, r.method, r.diagnostics['stage_times']))
+    for robot, planner, names, k, w in sine_cases(args.waypoints):
+        reps = args.repeats if k <= 200 else 1
+        for eps2 in args.eps2:
+            eps = eps2 ** 0.5
+            (t_to, t_pmp, t_dir), (_, r, _) = timed(
+                planner, names, w, [(0.0, 'toppra'), (eps, 'pmp'), (eps, 'direct')],
+                settings, reps)
+            how = f' ({r.diagnostics["shooting"]})' if r.method == 'pmp' else ''
+            print(f'{robot:>6} {k:5d} {eps2:7g} {1e3 * t_to:8.0f} {1e3 * t_pmp:8.0f} '
+                  f'{1e3 * t_dir:8.0f} {t_pmp / t_to:10.2f} {t_dir / t_pmp:10.2f}  '
+                  f'{r.method}{how}', flush=True)
+            if r.success:
+                stages.append((robot, k, eps2, r.method, r.diagnostics['stage_times']))
     print('\nB. where the time of a pmp request goes [ms] (the same runs)')
     keys = ('path dynamics', 'toppra', 'seed', 'pmp', 'direct', 'sampling and its check')
     print(f'{"robot":>6} {"K":>5} {"eps^2":>7} ' + ' '.join(f'{k:>13}' for k in keys)

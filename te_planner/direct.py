@@ -79,14 +79,18 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
     motion = None
     for rounds in range(CHECK_ROUNDS + 1 if exact_limits else 1):
         P, q, A, b, cones, nx = _socp(pd, eps2, nodes, extra)
+
+        def grid_motion(z):
+            return GridMotion(pd.s[nodes], np.concatenate([[0.0], np.maximum(z[:nx], 0.0),
+                                                           [0.0]]))
         try:
-            z, status = _solve(P, q, A, b, cones, deadline)
+            z, status = _solve(P, q, A, b, cones, deadline, lambda z: float(
+                np.max(grid_motion(z).limit_excess(pd, AT_NODES))))
         except DirectFailure:
             if motion is None:
                 raise
             break
-        x = np.concatenate([[0.0], np.maximum(z[:nx], 0.0), [0.0]])
-        motion = GridMotion(pd.s[nodes], x)
+        motion = grid_motion(z)
         motion.solver_status, motion.check_rounds = status, rounds
         if not exact_limits:
             break
@@ -102,6 +106,7 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
 # than LIMIT_TOLERANCE (relative) the CHECK_ADDED worst of that interval and its neighbours
 # become constraints, CHECK_ROUNDS times at most
 CHECK_POINTS = np.arange(1, 32) / 32.0
+AT_NODES = np.array([0.0, 1.0])     # the ends of every interval
 CHECK_ADDED = 3
 CHECK_ROUNDS = 3
 
@@ -123,9 +128,14 @@ def _beyond_limits(pd, motion):
             float(max(np.max(top), 0.0)))
 
 
-def _solve(P, q, A, b, cones, deadline):
-    """Clarabel with the settings of _CLARABEL_LADDER tried in turn: (z, status kept);
-    DirectFailure if none is accepted."""
+def _solve(P, q, A, b, cones, deadline, excess=None):
+    """
+    Clarabel with the settings of _CLARABEL_LADDER tried in turn: (z, status kept);
+    DirectFailure if none is accepted. excess(z): how far (relative) the motion of z is
+    beyond a limit at its grid points, where the status is AlmostSolved: beyond
+    LIMIT_TOLERANCE it is in the status (the UR5 with torque limits just above gravity:
+    0.87 % over at its end nodes; the later settings took the plan past its budget).
+    """
     errors = []
     for options in _CLARABEL_LADDER:
         settings = clarabel.DefaultSettings()
@@ -141,7 +151,12 @@ def _solve(P, q, A, b, cones, deadline):
         result = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
         status = str(result.status)
         if status in _ACCEPTED:
-            return np.asarray(result.x), _ACCEPTED[status]
+            z = np.asarray(result.x)
+            over = 0.0 if excess is None or status == 'Solved' else excess(z)
+            if over > LIMIT_TOLERANCE:
+                return z, (f'{_ACCEPTED[status]}: the solver\'s answer passes a limit at its '
+                           f'grid points by {over:.2g} (relative)')
+            return z, _ACCEPTED[status]
         errors.append(f'status {status}')
     raise DirectFailure('the conic solver failed: ' + '; '.join(errors))
 

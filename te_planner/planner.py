@@ -31,7 +31,8 @@ from .model import ModelError
 from .path import JointPath, JointPaths, reversals
 from .path_dynamics import compute_path_dynamics
 from . import pmp
-from .sampling import LIMIT_TOLERANCE, JoinedMotion, check_samples, sample_trajectory
+from .sampling import (LIMIT_TOLERANCE, ROUNDING, JoinedMotion, check_samples,
+                       sample_trajectory)
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
@@ -54,6 +55,9 @@ MIN_STEP = 1e-6
 MAX_POSITION = 1e6
 # a sampled motion beyond a limit by more than this fraction is reported in the message
 GRID_LIMIT_SLACK = 1e-3
+# where the cost of the path-dynamics splines (the reported one) and that of the inverse
+# dynamics differ by more than this (relative) over the samples, the message says so
+SPLINE_NOTE = 1e-5
 # of a pmp plan's time budget, this many times its TOPP-RA baseline's solve time is kept
 # for the direct answer where the shooting fails (but no more than DIRECT_RESERVE_SHARE of
 # the budget: the shooting always has the rest): direct on the plan's grid (its limits
@@ -170,14 +174,16 @@ class Deadline:
 
 def _direct_diagnostics(diag, motion, notes):
     """What a direct answer reports: its solver status and how it kept its limits (in the
-    message too where its last check round left them passed by more than
+    message too where the solver's inaccurate answer passes one at its grid points, or
+    its last check round left one passed inside an interval, by more than
     LIMIT_TOLERANCE)."""
     diag.update(direct_solver_status=motion.solver_status,
                 direct_check_rounds=motion.check_rounds,
                 direct_limit_excess=motion.limit_excess)
-    left = _limits_left(motion)
-    if left:
-        notes.append('limits kept inside the grid intervals' + left)
+    if 'passes a limit' in motion.solver_status:
+        notes.append(f'conic solver status {motion.solver_status}')
+    elif _limits_left(motion):
+        notes.append('limits kept inside the grid intervals' + _limits_left(motion))
 
 
 def _limits_left(motion):
@@ -650,9 +656,17 @@ class Planner:
                 f'than max_trajectory_points ({settings.max_points}); raise sample_period or '
                 'max_trajectory_points (or lower epsilon for a faster motion)')
         traj = sample_trajectory(model, path, motion, settings.sample_period)
+        joined = isinstance(motion, JoinedMotion)
         check = check_samples(path, motion, traj, eps_used ** 2, motion.duration +
-                              eps_used ** 2 * energy, weights, model)
+                              eps_used ** 2 * energy, weights, model,
+                              motion.pds if joined else [pd_e],
+                              motion.offsets if joined else (0.0,))
         diag['sample_check'] = check
+        if check.spline_error > SPLINE_NOTE:
+            notes.append(f'the cost is that of the path-dynamics splines on '
+                         f'{diag["grid_intervals"]} grid intervals; the inverse dynamics of the '
+                         f'published samples give {check.cost:.9g}, {check.cost_error:.1e} from '
+                         'it (raise grid_points for less)')
         if not check.ok:
             if settings.strict_checks:
                 raise SampleCheckError(check.describe(model.joint_names))
@@ -672,11 +686,14 @@ class Planner:
                 # direct and TOPP-RA hold the limits at their grid points and, checking
                 # between them a few rounds at most, inside their intervals: what is left
                 why = (f'{used} checks its limits between its grid points a few rounds at '
-                       'most, and this is what its last round left; '
-                       if used in ('direct', 'toppra') else '')
+                       'most, and this is what its last round left; raise grid_points'
+                       if used in ('direct', 'toppra') else 'raise grid_points')
+                if 'passes a limit' in diag.get('direct_solver_status', ''):
+                    why = ("the conic solver's answer was inaccurate and passes a limit at "
+                           "its grid points; method pmp may plan it")
                 notes.append(f'WARNING: at t = {traj.t[k]:.4g} s joint '
                              f'{model.joint_names[j]!r} is {100 * (ratio[k, j] - 1):.2g} % beyond '
-                             f'its {kind} limit {_fmt(limits[j])} ({why}raise grid_points)')
+                             f'its {kind} limit {_fmt(limits[j])} ({why})')
         if used == 'toppra':
             topp = motion        # the time-optimal answer, its limits held inside intervals
         t_f = motion.duration
@@ -907,7 +924,10 @@ class Planner:
     def _check_feasible(self, model, path, pd, kept):
         for i, name in enumerate(model.joint_names):
             q = pd.q[:, i]
-            bad = (q < model.position_lower[i]) | (q > model.position_upper[i])
+            # a waypoint on a limit is allowed: the spline through it may round past it
+            lo, hi = model.position_lower[i], model.position_upper[i]
+            bad = ((q < lo - ROUNDING * max(1.0, abs(lo)))
+                   | (q > hi + ROUNDING * max(1.0, abs(hi))))
             if bad.any():
                 k = int(np.argmax(bad))
                 raise PlanningError(

@@ -161,6 +161,9 @@ def sample_times(duration, period):
     return np.append(t, duration)
 
 
+ROUNDING = 1e-12       # (relative, of max(1, |limit|)) a position past a limit by rounding
+
+
 def sample_trajectory(model, path, motion, period):
     """Sample ``motion`` along ``path`` every ``period`` seconds and at its end."""
     t = sample_times(motion.duration, period)
@@ -169,6 +172,11 @@ def sample_trajectory(model, path, motion, period):
     s[-1], sd[-1] = path.length, 0.0
     dq, ddq = path(s, 1), path(s, 2)
     q = path(s)
+    # where a waypoint is on a position limit the spline can round past it (one ulp, the
+    # Panda's joint 7 at 2.8973): on the limit, as the waypoint is
+    lo, hi = model.position_lower, model.position_upper
+    q = np.where((q > hi) & (q - hi <= ROUNDING * np.maximum(1.0, np.abs(hi))), hi, q)
+    q = np.where((q < lo) & (lo - q <= ROUNDING * np.maximum(1.0, np.abs(lo))), lo, q)
     qd = dq * sd[:, None]
     qdd = dq * sdd[:, None] + ddq * (sd ** 2)[:, None]
     qd[-1] = 0.0
@@ -194,7 +202,9 @@ class SampleCheck:
     relative difference to the reported cost; cost_tolerance: the bound on that
     difference; acceleration_error: the largest |qdd - d(qd)/dt| over the samples,
     relative to that joint's largest |qdd|; at: (t [s], joint index) where it is;
-    cost_period: the sample period [s] the cost was computed at.
+    cost_period: the sample period [s] the cost was computed at; spline_error: how far
+    (relative) the cost of the path-dynamics splines is from the inverse dynamics' over
+    the same samples (part of the tolerance).
     """
 
     cost: float
@@ -203,6 +213,7 @@ class SampleCheck:
     acceleration_error: float
     at: tuple
     cost_period: float = 0.0
+    spline_error: float = 0.0
 
     @property
     def ok(self):
@@ -218,7 +229,8 @@ class SampleCheck:
                 f'{joint_names[j]!r})')
 
 
-def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
+def check_samples(path, motion, traj, eps2, cost, weights=None, model=None, pds=None,
+                  offsets=(0.0,)):
     """
     Check that ``traj`` (sampled from ``motion`` along ``path``) is that motion, with the
     reported ``cost`` = t_f + eps^2 * E.
@@ -238,7 +250,11 @@ def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
       the same motion is sampled 8 times finer until it does (its samples at the
       published period are among those; model: the RobotModel, needed for that). This
       checks the reported time and energy; a single wrong sample is the acceleration
-      check's to find.
+      check's to find. pds: the path dynamics (with the energy weights) the reported
+      energy is from, one per piece of the path, starting at offsets: the same rule over
+      the same samples with their torques m sdd + b sd^2 + g measures how far those
+      splines' cost is from the inverse dynamics' (SampleCheck.spline_error; it counts
+      in the tolerance: on a coarse grid, 50 grid_points on the Panda, 2.1e-4).
 
     weights: the energy weights W (n,), default 1. Returns a :class:`SampleCheck`.
     """
@@ -276,8 +292,20 @@ def check_samples(path, motion, traj, eps2, cost, weights=None, model=None):
             break
         period /= 8.0
         samples = sample_trajectory(model, path, motion, period)
+    splines = 0.0
+    if pds is not None:
+        piece = np.clip(np.searchsorted(offsets, samples.s, side='right') - 1, 0,
+                        len(pds) - 1)
+        f_pd = np.zeros(len(samples.t))
+        for k, pd in enumerate(pds):
+            at = piece == k
+            m, b, g = pd.evaluate(samples.s[at] - offsets[k])
+            f_pd[at] = np.sum((m * samples.sdd[at, None] + b * samples.sd[at, None] ** 2
+                               + g) ** 2, axis=1)
+        splines = float(abs(eps2 * np.trapezoid(f_pd - f, samples.t)) / scale_J)
     return SampleCheck(cost=J, cost_error=abs(J - cost) / scale_J,
-                       cost_tolerance=COST_TOLERANCE + quadrature,
+                       cost_tolerance=COST_TOLERANCE + quadrature + splines,
+                       spline_error=splines,
                        acceleration_error=float(rel[k, j]), at=(float(t[k]), int(j)),
                        cost_period=period)
 

@@ -790,3 +790,71 @@ def test_a_light_arm_is_not_called_not_controllable():
     tr = r.trajectory
     tau = np.array([model.rnea(*x) for x in zip(tr.q, tr.qd, tr.qdd)])
     assert np.max(np.abs(tau - tr.tau)) < 1e-9 * 2.0
+
+
+def test_a_coarse_grid_says_its_cost_is_the_splines(panda):
+    """
+    On 50 grid_points the path-dynamics splines' cost (the one reported) is 2.1e-4 from
+    the inverse dynamics' of the published samples (the Panda's 8-waypoint walk, found by
+    a sweep: the sample check failed as an internal error). The check measures that
+    difference over the same samples and counts it in its tolerance; the message says
+    it; a wrong reported cost is still found; on the default grid the two agree to 1e-8.
+    """
+    from te_planner.sampling import check_samples
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 8, 13)
+    r = Planner(panda).plan(names, w, 0.2, 'pmp', PlannerSettings(grid_points=50))
+    assert r.success and r.method == 'pmp', r.message
+    check = r.diagnostics['sample_check']
+    assert check.ok and 1e-4 < check.spline_error and \
+        abs(check.cost_error / check.spline_error - 1) < 0.05, check
+    assert 'the cost is that of the path-dynamics splines on' in r.message
+    sub = panda.subset(names)
+    for sign in (1.0, -1.0):
+        wrong = r.cost * (1 + sign * 3 * check.cost_tolerance)
+        bad = check_samples(r.path, r.motion, r.trajectory, 0.04, wrong, None, sub,
+                            [r.path_dynamics])
+        assert not bad.ok, bad
+    fine = Planner(panda).plan(names, w, 0.2, 'pmp')
+    assert fine.diagnostics['sample_check'].spline_error < 1e-8
+    assert 'path-dynamics splines on' not in fine.message
+
+
+def test_a_waypoint_on_a_position_limit_is_planned(panda, ur5):
+    """A waypoint exactly on a joint's position limit: the spline through it rounded one
+    ulp past it (4.4e-16) and the path was refused as leaving the limits. Planned, the
+    published positions on the limit, never past it."""
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 5, 708)
+    w[-1, 6] = panda.position_upper[6]
+    r = Planner(panda).plan(names, w, 0.2, 'pmp')
+    assert r.success, r.message
+    assert np.max(r.trajectory.q[:, 6]) == panda.position_upper[6]
+    w = random_walk_waypoints(ur5, ur5.joint_names, 2, 710)
+    w[-1, 2] = ur5.position_upper[2]
+    r = Planner(ur5).plan(ur5.joint_names, w, 0.2, 'pmp')
+    assert r.success and np.max(r.trajectory.q[:, 2]) <= ur5.position_upper[2], r.message
+
+
+def test_an_inaccurate_conic_solution_that_passes_a_limit_says_so(ur5):
+    """
+    The UR5 with torque limits just above gravity (a sweep's case): Clarabel ends
+    AlmostSolved, and the direct answer passes the shoulder's torque limit by 0.87 % at
+    its last grid point. The status and the message say that the solver's answer passes a
+    limit (not that the grid is too coarse); pmp plans the same request within the limits.
+    """
+    tl = [3.0, 52.515030443490055, 16.893326563423695, 0.56, 0.56, 0.56]
+    model = RobotModel.from_urdf_file(
+        example_robot_urdf('ur_description/urdf/ur5_robot.urdf'), torque_limits=tl)
+    w0 = random_walk_waypoints(ur5, ur5.joint_names, 4, 31)
+    w = w0[0] + 0.02 * (w0 - w0[0])
+    r = Planner(model).plan(ur5.joint_names, w, 0.2, 'direct')
+    assert r.success and r.method == 'direct', r.message
+    over = np.max(np.abs(r.trajectory.tau) / tl) - 1
+    status = r.diagnostics['direct_solver_status']
+    assert over > 1e-3 and "the solver's answer passes a limit at its grid points" in status
+    assert f'conic solver status {status}' in r.message
+    assert "the conic solver's answer was inaccurate" in r.message, r.message
+    p = Planner(model).plan(ur5.joint_names, w, 0.2, 'pmp')
+    assert p.success and p.method == 'pmp', p.message
+    assert np.max(np.abs(p.trajectory.tau) / tl) < 1 + 1e-6

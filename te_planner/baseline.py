@@ -155,12 +155,13 @@ def solve_time_optimal(path, pd, exact_limits=False, at_nodes=None):
     and its motion as a guess). Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA
     finds the path not controllable (no admissible motion).
     """
-    extra, scales = None, [1.0, _speed_scale(pd)]
+    extra, scales = None, [1.0, None]       # None: _speed_scale(pd), where 1 fails
     for rounds in range(CHECK_ROUNDS + 2 if exact_limits else 1):
         if rounds == 0 and at_nodes is not None:
             motion = at_nodes
         else:
             for k in scales:
+                k = _speed_scale(pd) if k is None else k
                 algo = toppra.algorithm.TOPPRA([_PathDynamicsConstraint(pd, extra, k)],
                                                _PathAdapter(path), gridpoints=pd.s,
                                                solver_wrapper='seidel')

@@ -180,10 +180,11 @@ def _direct_diagnostics(diag, motion, notes):
     diag.update(direct_solver_status=motion.solver_status,
                 direct_check_rounds=motion.check_rounds,
                 direct_limit_excess=motion.limit_excess)
+    left = _limits_left(motion)
     if 'passes a limit' in motion.solver_status:
         notes.append(f'conic solver status {motion.solver_status}')
-    elif _limits_left(motion):
-        notes.append('limits kept inside the grid intervals' + _limits_left(motion))
+    elif left:
+        notes.append('limits kept inside the grid intervals' + left)
 
 
 def _limits_left(motion):

@@ -186,23 +186,27 @@ class _Problem:
         self._a_seg, self._a_col = 1 + np.flatnonzero(~on), first[~on]
         self._lam2_col = np.where(on, first, first + 1)
         self._s = np.array([s for s, _, _ in self.nodes], dtype=float)
-        moves = np.array([kind == ENTRY or kind in EXITS for kind in kinds] + [False])
-        self._pos_col = np.where(moves, np.append(first, 0), -1)
-        # per junction 1..M-1 (for _batch_rows): fixed (1..M-2), its first unknown's
-        # column, and its residual rows (the first; the second where it has two)
+        # per junction 1..M-1 (residual, jacobian): the column of its first unknown (0 for
+        # the meeting, which has none of its own), whether it is a boundary junction,
+        # and its residual rows (the first; the second where it has two); fixed: per
+        # junction 1..M-2
+        self._first = np.append(first, 0)
+        self._boundary = np.append(on, False)
         self._fixed = np.array([kind in FIXEDS for kind in kinds], dtype=bool)
-        self._first = first
-        self._two = np.append(~on, True)
+        self._two = ~self._boundary
         self._row_first = np.append(first - 1, self.nz - 2)
         self._row_second = self._row_first[self._two] + 1
+        moves = np.array([kind == ENTRY or kind in EXITS for kind in kinds] + [False])
+        self._pos_col = np.where(moves, self._first, -1)
+        # per column: its junction (0 for lam1_0, M-1 for lam1_T), and whether it is an
+        # entry's or exit's position (which is the previous segment's target too)
+        self._col_junction = np.concatenate([[0], self.row_junction[:-2], [self.M - 1]])
+        self._is_pos = np.zeros(self.nz, dtype=bool)
+        self._is_pos[self._pos_col[moves]] = True
 
     def column_junction(self, c):
         """Junction (1..M-2) whose unknown column c is; 0 and M-1 for lam1_0, lam1_T."""
-        if c == 0:
-            return 0
-        if c == self.nz - 1:
-            return self.M - 1
-        return int(self.row_junction[c - 1])
+        return int(self._col_junction[c])
 
     def position(self, i, Z):
         """s of junction i (1..M-1) at Z."""
@@ -376,11 +380,10 @@ class _Problem:
             out = self.shoot(self.arrays(Z))
         if not np.all(self.reached(out)):
             return None, out
-        I = np.arange(1, self.M)
-        first = np.append(self._first, 0)
-        rows = self._batch_rows(I, out[:-1], np.broadcast_to(out[-1], (self.M - 1, 6)),
-                                Z[first], Z[np.minimum(first + 1, self.nz - 1)],
-                                lambda p: Z)
+        first = self._first
+        rows = self._batch_rows(np.arange(1, self.M), out[:-1],
+                                np.broadcast_to(out[-1], (self.M - 1, 6)), Z[first],
+                                Z[np.minimum(first + 1, self.nz - 1)], lambda p: Z)
         if np.isnan(rows).any():
             return None, out
         R = np.empty(self.nz)
@@ -397,18 +400,13 @@ class _Problem:
         segment i-1, whose target it is, where it is an entry's or exit's position), so
         it changes the rows of junctions i and i+1 only (those in 1..M-1).
         """
-        M, nz = self.M, self.nz
+        M, nz, first = self.M, self.nz, self._first
         base = self.arrays(Z)
-        cj = np.concatenate([[0], self.row_junction[:-2], [M - 1]])     # junction of column
-        is_pos = np.zeros(nz, dtype=bool)
-        is_pos[self._pos_col[self._pos_col >= 0]] = True
         lam_end = {0: self.start is None, M - 1: self.end is None}
-        kind_b = np.array([kind == BOUNDARY for _, kind, _ in self.nodes[:-1]] + [False])
-        first = np.append(self._first, 0)
         done_r, done_c, done_v = [], [], []
         todo = np.arange(nz)
         for sign in (1.0, -1.0):
-            i, pos = cj[todo], is_pos[todo]
+            i, pos = self._col_junction[todo], self._is_pos[todo]
             h = sign * _FD_STEP * zscale[todo]
             Zc = Z[todo] + h
             # the runs: per column, segment i-1 (positions only), then segment i
@@ -430,7 +428,7 @@ class _Problem:
                     lam2[at] = rz[at] if e == 0 else -rz[at]
             inner = ~ends
             tgt = inner & (seg == ri - 1)
-            bnd = inner & ~tgt & kind_b[np.clip(ri - 1, 0, M - 2)]
+            bnd = inner & ~tgt & self._boundary[np.clip(ri - 1, 0, M - 2)]
             c0 = first[np.clip(ri - 1, 0, M - 2)]
             at_a = inner & ~tgt & ~bnd & (rc == c0)
             at_l = inner & ~tgt & (bnd | (rc != c0))

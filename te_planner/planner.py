@@ -27,6 +27,7 @@ from scipy.optimize import brentq
 
 from .baseline import solve_time_optimal
 from .direct import DirectFailure, solve_direct
+from .grid_ipm import solve_on_nodes
 from .model import ModelError
 from .path import JointPath, JointPaths, reversals
 from .path_dynamics import compute_path_dynamics
@@ -813,7 +814,7 @@ class Planner:
             last = []                   # this stage's latest solutions
 
             def coarse(e):
-                last[:] = [e] + [solve_direct(b.pd_e, e, nodes=k) for b, k in zip(bases, nodes)]
+                last[:] = [e] + [solve_on_nodes(b.pd_e, e, nodes=k) for b, k in zip(bases, nodes)]
                 return sum(m.duration for m in last[1:]), None
             try:
                 x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol, bold=True)
@@ -890,7 +891,7 @@ class Planner:
             # direct answer's, held between them too, rides a bending velocity boundary with
             # its nodes below it, a worse seed); the direct answer if that fails too
             try:
-                seed = solve_direct(pd, eps, shooting)
+                seed = solve_on_nodes(pd, eps, shooting)
                 sol = pmp.ladder.from_direct(problem, seed)
             except (DirectFailure, pmp.PmpFailure, pmp.PlanningTimeout) as last:
                 return by_direct(f'pmp failed ({exc}; from the direct solution: {last})')

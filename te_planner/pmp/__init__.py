@@ -39,6 +39,8 @@ def warm_up():
     pd = PathDynamics(s=s, q=s[:, None], dq=ones, ddq=0 * ones, m=ones, b=0 * ones,
                       g=0 * ones, tau_lo=np.array([-1e3]), tau_hi=np.array([1e3]),
                       v_max=np.array([1e3]), coef=coef, breaks=np.array([0.5]))
+    from ..grid_ipm import solve_x
+    solve_x(pd, 0.25, np.arange(5))    # the seeds' interior-point method
     sol = solve(Problem(pd, 0.25, 1.0, n_steps=200))
     sol.motion.state(sol.motion.t[:3])
     # multiple shooting's kernel functions, from the exact one-joint optimum (a cubic s(t))

@@ -50,11 +50,12 @@ class Problem:
         """A coarse direct solution (about that many intervals of pd's grid, any number of
         waypoints) and its velocity arcs; computed once (or given by use_seed)."""
         if intervals not in self._seed:
-            from ..direct import DirectFailure, solve_direct
+            from ..direct import DirectFailure
+            from ..grid_ipm import solve_on_nodes
             start = time.perf_counter()
             try:
-                guess = solve_direct(self.pd, self.eps2 ** 0.5, self.deadline,
-                                     nodes=seed_nodes(self.pd, intervals))
+                guess = solve_on_nodes(self.pd, self.eps2 ** 0.5, self.deadline,
+                                       nodes=seed_nodes(self.pd, intervals))
             except DirectFailure as exc:
                 raise PmpFailure(f'the seed: {exc}') from None
             finally:

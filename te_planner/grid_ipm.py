@@ -1,0 +1,379 @@
+"""
+The direct problem with the limits at its grid points, solved on its band structure.
+
+The same convex problem as :mod:`.direct` (``solve_direct`` without exact_limits) in the
+unknowns x_1..x_N-1 = sd^2 at the interior grid points alone:
+
+    minimise   f(x) = sum_k h_k (1 + eps^2 |tau_k|^2) / ((sqrt(x_k) + sqrt(x_k+1)) / 2)
+    subject to tau_lo <= m a_k + b x + g <= tau_hi  at both ends of interval k,
+               0 <= x_k <= sd_vel,k^2
+
+(tau_k the torque at interval k's midpoint, a_k = (x_k+1 - x_k) / (2 h_k), x_0 = x_N = 0):
+f is convex (a convex function of (tau, v), decreasing in v, of an affine tau and a
+concave v) and every term and row couples two neighbouring unknowns only, so the Newton
+systems of an interior-point method are tridiagonal. A primal-dual method (Mehrotra's
+predictor-corrector, a line search on the barrier function where f's curvature makes the
+full step overshoot) solves it in 20-40 iterations of O(N n) work each, compiled
+(numba): about 1 ms on 150 intervals of a 7-joint arm where the conic solver takes 40-60
+ms, and it scales with N where the conic solver's factorisations do not.
+
+It serves the solves whose answer is a starting point: the seeds of multiple shooting,
+the coarse solves of a time_factor search, the whole-grid direct solution that shooting
+starts from where every strategy failed. ``method: direct`` keeps the conic solver
+(Clarabel) with the limits held between the grid points, the independent reference
+this method is checked against (tests/test_grid_ipm.py compares the two). Where this
+one does not converge, or no strictly feasible start exists (a gravity torque on a limit),
+:func:`solve_on_nodes` hands the problem to the conic solver.
+"""
+
+import time
+
+import numpy as np
+from numba import njit
+
+from .direct import solve_direct
+from .sampling import GridMotion
+
+TOLERANCE = 1e-9      # relative duality gap of an answer (Clarabel's default is 1e-8)
+MAX_ITERATIONS = 150
+
+
+def solve_on_nodes(pd, eps, deadline=None, nodes=None):
+    """
+    The time-energy optimal GridMotion on pd's grid points ``nodes`` (default all) with
+    the limits at them, as :func:`.direct.solve_direct` gives it (DirectFailure where it
+    fails), by the banded interior-point method where it converges.
+    """
+    nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
+    x = solve_x(pd, float(eps) ** 2, nodes, deadline)
+    if x is None:
+        return solve_direct(pd, eps, deadline, nodes)
+    motion = GridMotion(pd.s[nodes], x)
+    motion.solver_status, motion.check_rounds = 'optimal', 0
+    return motion
+
+
+def solve_x(pd, eps2, nodes, deadline=None):
+    """x = sd^2 at pd.s[nodes] (ends 0) of the optimum, or None where the method fails."""
+    s = pd.s[nodes]
+    h = np.diff(s)
+    if len(h) < 2:
+        return None
+    hh = (2.0 * h)[:, None]
+    m, b, g = pd.m[nodes], pd.b[nodes], pd.g[nodes]
+    mm, bm, gm = pd.evaluate(0.5 * (s[:-1] + s[1:]))
+    # the torque rows at both ends of interval k, tau = R0 x_k + R1 x_k+1 + Rg, scaled to
+    # O(1) (the barrier does not care; the tolerances do)
+    scale = 1.0 / np.maximum(np.abs(pd.tau_hi), np.abs(pd.tau_lo))
+    sc = np.concatenate([scale, scale])
+    R0 = np.concatenate([-m[:-1] / hh + b[:-1], -m[1:] / hh], axis=1) * sc
+    R1 = np.concatenate([m[:-1] / hh, m[1:] / hh + b[1:]], axis=1) * sc
+    Rg = np.concatenate([g[:-1], g[1:]], axis=1) * sc
+    hi = np.broadcast_to(np.concatenate([pd.tau_hi, pd.tau_hi]) * sc, Rg.shape).copy()
+    lo = np.broadcast_to(np.concatenate([pd.tau_lo, pd.tau_lo]) * sc, Rg.shape).copy()
+    xv = pd.x_max_velocity()[nodes][1:-1].astype(float)
+    if not (np.all(np.isfinite(R0)) and np.all(np.isfinite(R1)) and np.all(Rg < hi)
+            and np.all(Rg > lo)):
+        return None          # no strictly feasible start (gravity on a limit), or bad data
+    # a strictly feasible start: the maximum velocity curve scaled down (x -> c x moves the
+    # torques to c tau + (1 - c) g, inside the limits for c small enough)
+    y = np.minimum(pd.max_velocity_curve(iterations=16, nodes=nodes)[1:-1] ** 2, 0.5 * xv)
+    y = np.where(np.isfinite(y) & (y > 0), y, 1e-6)
+    A0 = np.ascontiguousarray(-mm / hh + 0.5 * bm)
+    A1 = np.ascontiguousarray(mm / hh + 0.5 * bm)
+    if deadline is not None and time.monotonic() > deadline:
+        return None
+    y, status = _ipm(h, A0, A1, np.ascontiguousarray(gm), np.ascontiguousarray(R0),
+                     np.ascontiguousarray(R1), np.ascontiguousarray(Rg), hi, lo,
+                     np.where(np.isfinite(xv), xv, np.inf), y, eps2, TOLERANCE,
+                     MAX_ITERATIONS)
+    if status != 0:
+        return None
+    return np.concatenate([[0.0], y, [0.0]])
+
+
+# ---------------------------------------------------------------- the compiled method
+
+@njit(cache=True, error_model='numpy')
+def _torques(x, R0, R1, Rg, out):
+    N, r = Rg.shape
+    for k in range(N):
+        for j in range(r):
+            out[k, j] = R0[k, j] * x[k] + R1[k, j] * x[k + 1] + Rg[k, j]
+
+
+@njit(cache=True, error_model='numpy')
+def _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
+    _torques(x, R0, R1, Rg, tau)
+    N, r = Rg.shape
+    for k in range(N):
+        for j in range(r):
+            if not (lo[k, j] < tau[k, j] < hi[k, j]):
+                return False
+    for i in range(N - 1):
+        if not (0.0 < x[i + 1] < xv[i]):
+            return False
+    return True
+
+
+@njit(cache=True, error_model='numpy')
+def _f(x, h, A0, A1, gm, eps2):
+    N, n = gm.shape
+    total = 0.0
+    for k in range(N):
+        e = 0.0
+        for j in range(n):
+            t = A0[k, j] * x[k] + A1[k, j] * x[k + 1] + gm[k, j]
+            e += t * t
+        total += h[k] * (1.0 + eps2 * e) / (0.5 * (np.sqrt(x[k]) + np.sqrt(x[k + 1])))
+    return total
+
+
+@njit(cache=True, error_model='numpy')
+def _merit(x, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, mu, tau):
+    """f - mu * sum log(slacks), inf outside the strict interior."""
+    if not _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
+        return np.inf
+    N, r = Rg.shape
+    logs = 0.0
+    for k in range(N):
+        for j in range(r):
+            logs += np.log(hi[k, j] - tau[k, j]) + np.log(tau[k, j] - lo[k, j])
+    for i in range(N - 1):
+        logs += np.log(x[i + 1])
+        if np.isfinite(xv[i]):
+            logs += np.log(xv[i] - x[i + 1])
+    return _f(x, h, A0, A1, gm, eps2) - mu * logs
+
+
+@njit(cache=True, error_model='numpy')
+def _f_derivatives(x, h, A0, A1, gm, eps2, grad, diag, off):
+    """f's gradient and tridiagonal Hessian in the unknowns x_1..x_N-1."""
+    N, n = gm.shape
+    grad[:] = 0.0
+    diag[:] = 0.0
+    off[:] = 0.0
+    for k in range(N):
+        r, r0, r1, r00, r01, r11 = 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for j in range(n):
+            a0, a1 = A0[k, j], A1[k, j]
+            t = a0 * x[k] + a1 * x[k + 1] + gm[k, j]
+            r += eps2 * t * t
+            r0 += 2.0 * eps2 * t * a0
+            r1 += 2.0 * eps2 * t * a1
+            r00 += 2.0 * eps2 * a0 * a0
+            r01 += 2.0 * eps2 * a0 * a1
+            r11 += 2.0 * eps2 * a1 * a1
+        q0, q1 = np.sqrt(x[k]), np.sqrt(x[k + 1])
+        v = 0.5 * (q0 + q1)
+        v0 = 0.25 / q0 if k > 0 else 0.0
+        v1 = 0.25 / q1 if k < N - 1 else 0.0
+        v00 = -0.125 / (x[k] * q0) if k > 0 else 0.0
+        v11 = -0.125 / (x[k + 1] * q1) if k < N - 1 else 0.0
+        hv = h[k] / v
+        g0 = hv * (r0 - r * v0 / v)
+        g1 = hv * (r1 - r * v1 / v)
+        h00 = hv * (r00 - 2.0 * r0 * v0 / v + 2.0 * r * v0 * v0 / v ** 2 - r * v00 / v)
+        h11 = hv * (r11 - 2.0 * r1 * v1 / v + 2.0 * r * v1 * v1 / v ** 2 - r * v11 / v)
+        h01 = hv * (r01 - (r0 * v1 + r1 * v0) / v + 2.0 * r * v0 * v1 / v ** 2)
+        # unknown i is x_i+1: interval k holds unknowns k-1 (x_k) and k (x_k+1)
+        if k > 0:
+            grad[k - 1] += g0
+            diag[k - 1] += h00
+        if k < N - 1:
+            grad[k] += g1
+            diag[k] += h11
+        if 0 < k < N - 1:
+            off[k - 1] += h01
+
+
+@njit(cache=True, error_model='numpy')
+def _rows_transposed(R0, R1, wt, wy, wv, out):
+    """C^T w for the rows tau - hi <= 0 / lo - tau <= 0 (wt: (N, r), the weights of the
+    upper rows less those of the lower), -x <= 0 (wy) and x - xv <= 0 (wv)."""
+    N, r = R0.shape
+    for i in range(N - 1):
+        out[i] = wv[i] - wy[i]
+    for k in range(N):
+        c0, c1 = 0.0, 0.0
+        for j in range(r):
+            c0 += wt[k, j] * R0[k, j]
+            c1 += wt[k, j] * R1[k, j]
+        if k > 0:
+            out[k - 1] += c0
+        if k < N - 1:
+            out[k] += c1
+
+
+@njit(cache=True, error_model='numpy')
+def _tridiagonal_solve(diag, off, rhs, out):
+    """Solve the symmetric tridiagonal system (LDL^T); False where a pivot is not positive."""
+    n = len(diag)
+    d = np.empty(n)
+    l = np.empty(max(n - 1, 0))
+    d[0] = diag[0]
+    if not d[0] > 0.0:
+        return False
+    for i in range(1, n):
+        l[i - 1] = off[i - 1] / d[i - 1]
+        d[i] = diag[i] - l[i - 1] * off[i - 1]
+        if not d[i] > 0.0:
+            return False
+    out[0] = rhs[0]
+    for i in range(1, n):
+        out[i] = rhs[i] - l[i - 1] * out[i - 1]
+    for i in range(n):
+        out[i] /= d[i]
+    for i in range(n - 2, -1, -1):
+        out[i] -= l[i] * out[i + 1]
+    return True
+
+
+@njit(cache=True, error_model='numpy')
+def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
+    """
+    Primal-dual interior point from the strictly feasible y0 (scaled down until it is).
+    Returns (y, status): 0 converged, 1 no strictly feasible start, 2 iterations
+    exhausted, 3 no progress (line search), 4 numerical failure.
+    """
+    N, r = Rg.shape
+    M = N - 1
+    x = np.zeros(N + 1)
+    tau = np.empty((N, r))
+    fin = np.isfinite(xv)
+    # strictly feasible start
+    c = 1.0
+    for _ in range(60):
+        x[1:N] = c * y0
+        if _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
+            break
+        c *= 0.5
+    else:
+        return y0, 1
+    y = x[1:N].copy()
+    # slacks and duals of the rows: upper torque, lower torque, x >= 0, x <= xv
+    su, sl = hi - tau, tau - lo
+    sy = y.copy()
+    sv = np.where(fin, xv - y, 1.0)
+    n_rows = 2 * N * r + M + int(np.sum(fin))
+    mu0 = _f(x, h, A0, A1, gm, eps2) / n_rows
+    lu, ll, ly = mu0 / su, mu0 / sl, mu0 / sy
+    lv = np.where(fin, mu0 / sv, 0.0)
+    grad, dg, og = np.empty(M), np.empty(M), np.empty(max(M - 1, 0))
+    rd, tmp, rhs, dy = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+    diag, off = np.empty(M), np.empty(max(M - 1, 0))
+    wt = np.empty((N, r))
+    dx = np.zeros(N + 1)
+    dtau = np.empty((N, r))
+    xt = np.zeros(N + 1)
+    for it in range(max_iter):
+        _f_derivatives(x, h, A0, A1, gm, eps2, grad, dg, og)
+        _rows_transposed(R0, R1, lu - ll, ly, lv, tmp)
+        rd[:] = grad + tmp
+        gap = np.sum(lu * su) + np.sum(ll * sl) + np.sum(ly * sy) + np.sum(lv * sv * fin)
+        mu = gap / n_rows
+        f = _f(x, h, A0, A1, gm, eps2)
+        if not (np.isfinite(f) and np.isfinite(gap)):
+            return y, 4
+        # the normal matrix: f's Hessian + C^T (lambda / s) C, tridiagonal
+        wu, wl = lu / su, ll / sl
+        wy_, wv_ = ly / sy, np.where(fin, lv / sv, 0.0)
+        diag[:] = dg + wy_ + wv_
+        off[:] = og
+        for k in range(N):
+            d00, d11, d01 = 0.0, 0.0, 0.0
+            for j in range(r):
+                w = wu[k, j] + wl[k, j]
+                d00 += w * R0[k, j] * R0[k, j]
+                d11 += w * R1[k, j] * R1[k, j]
+                d01 += w * R0[k, j] * R1[k, j]
+            if k > 0:
+                diag[k - 1] += d00
+            if k < N - 1:
+                diag[k] += d11
+            if 0 < k < N - 1:
+                off[k - 1] += d01
+        # converged: the duality gap and the Newton decrement of the dual residual (the
+        # reduction of f a step would bring) small against f
+        if not _tridiagonal_solve(diag, off, rd, dy):
+            return y, 4
+        decrement = np.dot(rd, dy)
+        if gap < tol * f and decrement < tol * f:
+            return y, 0
+        sigma, target = 0.0, 0.0
+        # predictor (corr = False), then corrector with sigma and the second-order term
+        cu, cl_, cy, cv = lu * su, ll * sl, ly * sy, lv * sv
+        for phase in range(3):
+            # rhs = -rd + C^T (rc / s), rc = lambda s - target (+ second-order terms)
+            _rows_transposed(R0, R1, cu / su - cl_ / sl, cy / sy,
+                             np.where(fin, cv / sv, 0.0), tmp)
+            rhs[:] = -rd + tmp
+            if not _tridiagonal_solve(diag, off, rhs, dy):
+                return y, 4
+            dx[1:N] = dy
+            for k in range(N):
+                for j in range(r):
+                    dtau[k, j] = R0[k, j] * dx[k] + R1[k, j] * dx[k + 1]
+            # ds = -C dy; dlambda = W C dy - rc / s
+            dsu, dsl, dsy = -dtau, dtau, dy.copy()
+            dsv = np.where(fin, -dy, 0.0)
+            dlu, dll = wu * dtau - cu / su, -wl * dtau - cl_ / sl
+            dly = -wy_ * dy - cy / sy
+            dlv = np.where(fin, wv_ * dy - cv / sv, 0.0)
+            ap = min(1.0, _max_step(su, dsu), _max_step(sl, dsl), _max_step(sy, dsy),
+                     _max_step(sv, dsv))
+            ad = min(1.0, _max_step(lu, dlu), _max_step(ll, dll), _max_step(ly, dly),
+                     _max_step(lv, dlv))
+            if phase == 0:
+                aff = (np.sum((lu + ad * dlu) * (su + ap * dsu))
+                       + np.sum((ll + ad * dll) * (sl + ap * dsl))
+                       + np.sum((ly + ad * dly) * (sy + ap * dsy))
+                       + np.sum((lv + ad * dlv) * (sv + ap * dsv) * fin))
+                sigma = min(1.0, (aff / gap) ** 3)
+                target = sigma * mu
+                cu = lu * su + dlu * dsu - target
+                cl_ = ll * sl + dll * dsl - target
+                cy = ly * sy + dly * dsy - target
+                cv = np.where(fin, lv * sv + dlv * dsv - target, 0.0)
+                continue
+            # the step must descend the barrier function f - target sum log s (the
+            # direction without the second-order term always does)
+            _rows_transposed(R0, R1, target / su - target / sl, target / sy,
+                             np.where(fin, target / sv, 0.0), tmp)
+            slope = np.dot(grad + tmp, dy)
+            if slope < 0.0 or phase == 2:
+                break
+            cu, cl_, cy = lu * su - target, ll * sl - target, ly * sy - target
+            cv = np.where(fin, lv * sv - target, 0.0)
+        if not slope < 0.0:
+            return y, 3
+        ap, ad = min(1.0, 0.99 * ap), min(1.0, 0.99 * ad)
+        m0 = _merit(x, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, target, tau)
+        while True:
+            xt[1:N] = y + ap * dy
+            if _merit(xt, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, target, tau) <= \
+                    m0 + 1e-4 * ap * slope:
+                break
+            ap *= 0.5
+            if ap < 1e-12:
+                return y, 3
+        y = y + ap * dy
+        x[1:N] = y
+        _torques(x, R0, R1, Rg, tau)
+        su, sl = hi - tau, tau - lo
+        sy = y.copy()
+        sv = np.where(fin, xv - y, 1.0)
+        lu, ll, ly = lu + ad * dlu, ll + ad * dll, ly + ad * dly
+        lv = np.where(fin, lv + ad * dlv, 0.0)
+    return y, 2
+
+
+@njit(cache=True, error_model='numpy')
+def _max_step(v, dv):
+    """The largest step a <= inf with v + a dv >= 0 (v > 0)."""
+    a = np.inf
+    flat_v, flat_d = v.ravel(), dv.ravel()
+    for i in range(flat_v.size):
+        if flat_d[i] < 0.0:
+            a = min(a, -flat_v[i] / flat_d[i])
+    return a

@@ -34,7 +34,7 @@ from numba import njit
 from .direct import solve_direct
 from .sampling import GridMotion
 
-TOLERANCE = 1e-9      # relative duality gap of an answer (Clarabel's default is 1e-8)
+TOLERANCE = 1e-8      # relative duality gap of an answer (Clarabel's default)
 MAX_ITERATIONS = 150
 
 

@@ -236,3 +236,22 @@ def test_a_failing_shooting_leaves_time_for_the_direct_answer(arm):
     assert 'kept for the direct answer' in r.message or 'pmp failed' in r.message, r.message
     alone = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
     assert r.cost == pytest.approx(alone.cost, rel=1e-12)
+
+
+def test_a_sharp_turn_walk_is_shot_from_the_whole_grid_solution(arm):
+    """
+    The 200-waypoint walk of 0.02 rad steps at eps^2 = 0.005: every strategy from the coarse
+    seeds fails and the shot from the interior-point solution on the whole grid (refined at
+    the walk's sharp turns) converges. With that solution at a duality gap of 1e-9 instead
+    of 1e-8 it did not ('a segment fails on both sides of the current iterate', and direct
+    answered). The optimum is below direct's answer on the same grid (which converges from
+    above) by about 1 % (docs/limitations.md, sharp turns).
+    """
+    w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
+    settings = PlannerSettings(planning_timeout=60.0)
+    r = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'pmp', settings)
+    assert r.success and r.method == 'pmp', r.message
+    # the seeds' rungs failed before it (their reasons are in the message)
+    assert 'multiple shooting on a finer seed: ' in r.message, r.message
+    direct = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
+    assert 0.97 * direct.cost < r.cost < direct.cost, (r.cost, direct.cost)

@@ -13,15 +13,16 @@ f is convex (a convex function of (tau, v), decreasing in v, of an affine tau an
 concave v) and every term and row couples two neighbouring unknowns only, so the Newton
 systems of an interior-point method are tridiagonal. A primal-dual method (Mehrotra's
 predictor-corrector, a line search on the barrier function where f's curvature makes the
-full step overshoot) solves it in 20-40 iterations of O(N n) work each, compiled
-(numba): about 1 ms on 150 intervals of a 7-joint arm where the conic solver takes 40-60
-ms, and it scales with N where the conic solver's factorisations do not.
+full step overshoot) solves it in 20-40 iterations of O(N n) work each (up to about 130
+near the time optimum on large grids), compiled (numba): 7-10 ms on 150 intervals of a
+7-joint arm, set-up included, where the conic solver takes 40-60 ms; 0.05-0.7 s on the
+2,000-10,000 intervals of the built-in arm's random walks where it takes 0.4-2.2 s.
 
 It serves the solves whose answer is a starting point: the seeds of multiple shooting,
 the coarse solves of a time_factor search, the whole-grid direct solution that shooting
 starts from where every strategy failed. ``method: direct`` keeps the conic solver
 (Clarabel) with the limits held between the grid points, the independent reference
-this method is checked against (tests/test_grid_ipm.py compares the two). Where this
+this method is checked against (test/test_grid_ipm.py compares the two). Where this
 one does not converge, or no strictly feasible start exists (a gravity torque on a limit),
 :func:`solve_on_nodes` hands the problem to the conic solver.
 """

@@ -22,28 +22,29 @@ def panda():
     return RobotModel.from_urdf_file(example_robot_urdf('panda_description/urdf/panda.urdf'))
 
 
-def _cost(pd, motion, eps2):
-    return motion.duration + eps2 * motion.energy(pd)
-
-
-def _against_conic(pd, eps2, nodes):
-    """(cost of the interior-point answer, cost of Clarabel's, the first's largest
-    excess over a limit at its grid points)."""
-    x = grid_ipm.solve_x(pd, eps2, nodes)
-    assert x is not None, 'the interior-point method did not converge'
-    ours = GridMotion(pd.s[nodes], x)
-    ref = solve_direct(pd, eps2 ** 0.5, nodes=nodes)
-    return _cost(pd, ours, eps2), _cost(pd, ref, eps2), float(np.max(ours.limit_excess(
-        pd, AT_NODES)))
+def _objective(pd, nodes, x, eps2):
+    """The convex problem's cost of x (direct.py's transcription): sum over the intervals
+    of h (1 + eps^2 |tau_mid|^2) / ((sqrt(x_k) + sqrt(x_k+1)) / 2)."""
+    s = pd.s[nodes]
+    h = np.diff(s)
+    m, b, g = pd.evaluate(0.5 * (s[:-1] + s[1:]))
+    tau = m * (np.diff(x) / (2 * h))[:, None] + b * (0.5 * (x[:-1] + x[1:]))[:, None] + g
+    v = 0.5 * (np.sqrt(x[:-1]) + np.sqrt(x[1:]))
+    return float(np.sum(h * (1.0 + eps2 * np.sum(tau ** 2, axis=1)) / v))
 
 
 def _check(pd, eps2, nodes):
-    J, J_ref, excess = _against_conic(pd, eps2, nodes)
-    # the same optimum to the solvers' tolerances (Clarabel's gap is 1e-8 relative), never
-    # worse than the conic solver's by more than that, and the limits kept at the nodes
-    assert abs(J - J_ref) <= 1e-7 * J_ref, (J, J_ref)
-    assert J <= J_ref * (1 + 1e-8), (J, J_ref)
-    assert excess <= 1e-9
+    x = grid_ipm.solve_x(pd, eps2, nodes)
+    assert x is not None, 'the interior-point method did not converge'
+    ref = solve_direct(pd, eps2 ** 0.5, nodes=nodes)
+    f, f_ref = _objective(pd, nodes, x, eps2), _objective(pd, nodes, ref.x, eps2)
+    # both stop at a relative duality gap of 1e-8: the same optimum to within that, and
+    # this one's answer keeps the limits at the nodes (strictly: it is an interior point)
+    assert abs(f - f_ref) <= 3e-8 * f_ref, (f, f_ref)
+    assert float(np.max(GridMotion(pd.s[nodes], x).limit_excess(pd, AT_NODES))) <= 0.0
+    # the motions' costs (exact times, Gauss quadrature of the torque) agree too
+    J = [m.duration + eps2 * m.energy(pd) for m in (GridMotion(pd.s[nodes], x), ref)]
+    assert abs(J[0] - J[1]) <= 1e-5 * J[1], J
 
 
 @pytest.mark.parametrize('eps2', [0.1, 1e-3, 1e-5, 1e-7])

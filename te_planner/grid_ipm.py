@@ -263,7 +263,6 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
     grad, dg, og = np.empty(M), np.empty(M), np.empty(max(M - 1, 0))
     rd, tmp, rhs, dy = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
     diag, off = np.empty(M), np.empty(max(M - 1, 0))
-    wt = np.empty((N, r))
     dx = np.zeros(N + 1)
     dtau = np.empty((N, r))
     xt = np.zeros(N + 1)
@@ -301,8 +300,10 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
         decrement = np.dot(rd, dy)
         if gap < tol * f and decrement < tol * f:
             return y, 0
+        # phase 0: the predictor (affine scaling) direction, which gives sigma; 1: the
+        # corrector, centred at target = sigma mu with the predictor's second-order term;
+        # 2: the same without that term, where 1 does not descend the barrier function
         sigma, target = 0.0, 0.0
-        # predictor (corr = False), then corrector with sigma and the second-order term
         cu, cl_, cy, cv = lu * su, ll * sl, ly * sy, lv * sv
         for phase in range(3):
             # rhs = -rd + C^T (rc / s), rc = lambda s - target (+ second-order terms)
@@ -337,8 +338,9 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
                 cy = ly * sy + dly * dsy - target
                 cv = np.where(fin, lv * sv + dlv * dsv - target, 0.0)
                 continue
-            # the step must descend the barrier function f - target sum log s (the
-            # direction without the second-order term always does)
+            # the step must descend the barrier function f - target sum log s (phase 2's
+            # direction does: its matrix is positive definite and its right-hand side that
+            # function's gradient)
             _rows_transposed(R0, R1, target / su - target / sl, target / sy,
                              np.where(fin, target / sv, 0.0), tmp)
             slope = np.dot(grad + tmp, dy)

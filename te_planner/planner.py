@@ -32,7 +32,7 @@ from .model import ModelError
 from .path import JointPath, JointPaths, reversals
 from .path_dynamics import compute_path_dynamics
 from . import pmp
-from .sampling import (LIMIT_TOLERANCE, ROUNDING, JoinedMotion, check_samples,
+from .sampling import (LIMIT_TOLERANCE, JoinedMotion, check_samples, rounding_slack,
                        sample_trajectory)
 
 METHODS = ('pmp', 'direct', 'toppra')
@@ -928,8 +928,7 @@ class Planner:
             q = pd.q[:, i]
             # a waypoint on a limit is allowed: the spline through it may round past it
             lo, hi = model.position_lower[i], model.position_upper[i]
-            bad = ((q < lo - ROUNDING * max(1.0, abs(lo)))
-                   | (q > hi + ROUNDING * max(1.0, abs(hi))))
+            bad = (q < lo - rounding_slack(lo)) | (q > hi + rounding_slack(hi))
             if bad.any():
                 k = int(np.argmax(bad))
                 raise PlanningError(

@@ -164,6 +164,11 @@ def sample_times(duration, period):
 ROUNDING = 1e-12       # (relative, of max(1, |limit|)) a position past a limit by rounding
 
 
+def rounding_slack(limit):
+    """How far past a position limit (scalar or array) a position may be by rounding."""
+    return ROUNDING * np.maximum(1.0, np.abs(limit))
+
+
 def sample_trajectory(model, path, motion, period):
     """Sample ``motion`` along ``path`` every ``period`` seconds and at its end."""
     t = sample_times(motion.duration, period)
@@ -175,8 +180,8 @@ def sample_trajectory(model, path, motion, period):
     # where a waypoint is on a position limit the spline can round past it (one ulp, the
     # Panda's joint 7 at 2.8973): on the limit, as the waypoint is
     lo, hi = model.position_lower, model.position_upper
-    q = np.where((q > hi) & (q - hi <= ROUNDING * np.maximum(1.0, np.abs(hi))), hi, q)
-    q = np.where((q < lo) & (lo - q <= ROUNDING * np.maximum(1.0, np.abs(lo))), lo, q)
+    q = np.where((q > hi) & (q - hi <= rounding_slack(hi)), hi, q)
+    q = np.where((q < lo) & (lo - q <= rounding_slack(lo)), lo, q)
     qd = dq * sd[:, None]
     qdd = dq * sdd[:, None] + ddq * (sd ** 2)[:, None]
     qd[-1] = 0.0

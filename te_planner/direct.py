@@ -189,6 +189,23 @@ class _Rows:
                                  shape=(self.n, nz)).tocsr()
 
 
+def end_torque_rows(pd, nodes):
+    """
+    The torques at both ends of every interval k of the grid pd.s[nodes], as rows on
+    x_k, x_k+1 (sd^2 at its ends; the interval's sdd is (x_k+1 - x_k) / (2 h_k)), each
+    joint's scaled by its largest |limit|: tau / scale = R0 x_k + R1 x_k+1 + Rg, within
+    lo..hi. R0, R1, Rg: (N, 2n), column j joint j at the interval's start, n + j at its
+    end; hi, lo: (2n,).
+    """
+    h2 = 2.0 * np.diff(pd.s[nodes])[:, None]
+    sc = 1.0 / np.maximum(np.abs(pd.tau_hi), np.abs(pd.tau_lo))
+    m, b, g = sc * pd.m[nodes], sc * pd.b[nodes], sc * pd.g[nodes]
+    R0 = np.concatenate([-m[:-1] / h2 + b[:-1], -m[1:] / h2], axis=1)
+    R1 = np.concatenate([m[:-1] / h2, m[1:] / h2 + b[1:]], axis=1)
+    Rg = np.concatenate([g[:-1], g[1:]], axis=1)
+    return R0, R1, Rg, np.tile(sc * pd.tau_hi, 2), np.tile(sc * pd.tau_lo, 2)
+
+
 def _socp(pd, eps2, nodes, extra=None):
     """
     The second-order cone program in Clarabel's form: minimise q.z subject to
@@ -232,17 +249,12 @@ def _socp(pd, eps2, nodes, extra=None):
     if binding.size:  # rows scaled to O(1)
         lin.add(binding.size, [(ix[binding], 1.0 / x_vel[binding])], 1.0)
     # torque limits at both ends of every interval, rows scaled to O(1)
+    R0, R1, Rg, hi, lo = end_torque_rows(pd, nodes)
     for j in range(n):
-        sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
-        for node, at_left in ((k, True), (k + 1, False)):
-            m, bb, g = (sc * pd.m[nodes[node], j], sc * pd.b[nodes[node], j],
-                        sc * pd.g[nodes[node], j])
-            # tau = m (x_k+1 - x_k) / (2 h) + b x_node + g
-            cl = -m / (2 * h) + (bb if at_left else 0.0)
-            cr = m / (2 * h) + (0.0 if at_left else bb)
-            terms = node_terms(cl, cr)
-            lin.add(N, terms, sc * pd.tau_hi[j] - g)
-            lin.add(N, [(c, -v) for c, v in terms], g - sc * pd.tau_lo[j])
+        for col in (j, n + j):
+            terms = node_terms(R0[:, col], R1[:, col])
+            lin.add(N, terms, hi[col] - Rg[:, col])
+            lin.add(N, [(c, -v) for c, v in terms], Rg[:, col] - lo[col])
     if extra is not None:
         # inside the intervals, at theta = sigma / h: x = (1 - theta) x_k + theta x_k+1 and
         # the same sdd, so the limits there are rows on x_k, x_k+1 too. The velocity limit

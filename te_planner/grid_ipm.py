@@ -32,7 +32,7 @@ import time
 import numpy as np
 from numba import njit
 
-from .direct import solve_direct
+from .direct import end_torque_rows, solve_direct
 from .sampling import GridMotion
 
 TOLERANCE = 1e-8      # relative duality gap of an answer (Clarabel's default)
@@ -61,17 +61,11 @@ def solve_x(pd, eps2, nodes, deadline=None):
     if len(h) < 2:
         return None
     hh = (2.0 * h)[:, None]
-    m, b, g = pd.m[nodes], pd.b[nodes], pd.g[nodes]
     mm, bm, gm = pd.evaluate(0.5 * (s[:-1] + s[1:]))
-    # the torque rows at both ends of interval k, tau = R0 x_k + R1 x_k+1 + Rg, scaled to
-    # O(1) (the barrier does not care; the tolerances do)
-    scale = 1.0 / np.maximum(np.abs(pd.tau_hi), np.abs(pd.tau_lo))
-    sc = np.concatenate([scale, scale])
-    R0 = np.concatenate([-m[:-1] / hh + b[:-1], -m[1:] / hh], axis=1) * sc
-    R1 = np.concatenate([m[:-1] / hh, m[1:] / hh + b[1:]], axis=1) * sc
-    Rg = np.concatenate([g[:-1], g[1:]], axis=1) * sc
-    hi = np.broadcast_to(np.concatenate([pd.tau_hi, pd.tau_hi]) * sc, Rg.shape).copy()
-    lo = np.broadcast_to(np.concatenate([pd.tau_lo, pd.tau_lo]) * sc, Rg.shape).copy()
+    # the torque rows at both ends of every interval, direct's (scaled to O(1): the barrier
+    # does not care; the tolerances do)
+    R0, R1, Rg, hi, lo = end_torque_rows(pd, nodes)
+    hi, lo = np.broadcast_to(hi, Rg.shape).copy(), np.broadcast_to(lo, Rg.shape).copy()
     xv = pd.x_max_velocity()[nodes][1:-1].astype(float)
     if not (np.all(np.isfinite(R0)) and np.all(np.isfinite(R1)) and np.all(Rg < hi)
             and np.all(Rg > lo)):

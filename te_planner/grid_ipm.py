@@ -65,11 +65,13 @@ def solve_x(pd, eps2, nodes, deadline=None):
     # the torque rows at both ends of every interval, direct's (scaled to O(1): the barrier
     # does not care; the tolerances do)
     R0, R1, Rg, hi, lo = end_torque_rows(pd, nodes)
-    hi, lo = np.broadcast_to(hi, Rg.shape).copy(), np.broadcast_to(lo, Rg.shape).copy()
     xv = pd.x_max_velocity()[nodes][1:-1].astype(float)
     if not (np.all(np.isfinite(R0)) and np.all(np.isfinite(R1)) and np.all(Rg < hi)
             and np.all(Rg > lo)):
         return None          # no strictly feasible start (gravity on a limit), or bad data
+    # the rows' bounds flat, as the compiled method holds the rows (row j of interval k at
+    # k r + j)
+    hi, lo = np.broadcast_to(hi, Rg.shape).flatten(), np.broadcast_to(lo, Rg.shape).flatten()
     # a strictly feasible start: the maximum velocity curve scaled down (x -> c x moves the
     # torques to c tau + (1 - c) g, inside the limits for c small enough)
     y = np.minimum(pd.max_velocity_curve(iterations=16, nodes=nodes)[1:-1] ** 2, 0.5 * xv)
@@ -91,20 +93,20 @@ def solve_x(pd, eps2, nodes, deadline=None):
 
 @njit(cache=True, error_model='numpy')
 def _torques(x, R0, R1, Rg, out):
+    """The torque rows' values at x, flat (out[k r + j])."""
     N, r = Rg.shape
     for k in range(N):
         for j in range(r):
-            out[k, j] = R0[k, j] * x[k] + R1[k, j] * x[k + 1] + Rg[k, j]
+            out[k * r + j] = R0[k, j] * x[k] + R1[k, j] * x[k + 1] + Rg[k, j]
 
 
 @njit(cache=True, error_model='numpy')
 def _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
     _torques(x, R0, R1, Rg, tau)
-    N, r = Rg.shape
-    for k in range(N):
-        for j in range(r):
-            if not (lo[k, j] < tau[k, j] < hi[k, j]):
-                return False
+    N = Rg.shape[0]
+    for i in range(tau.shape[0]):
+        if not (lo[i] < tau[i] < hi[i]):
+            return False
     for i in range(N - 1):
         if not (0.0 < x[i + 1] < xv[i]):
             return False
@@ -129,11 +131,10 @@ def _merit(x, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, mu, tau):
     """f - mu * sum log(slacks), inf outside the strict interior."""
     if not _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
         return np.inf
-    N, r = Rg.shape
+    N = Rg.shape[0]
     logs = 0.0
-    for k in range(N):
-        for j in range(r):
-            logs += np.log(hi[k, j] - tau[k, j]) + np.log(tau[k, j] - lo[k, j])
+    for i in range(tau.shape[0]):
+        logs += np.log(hi[i] - tau[i]) + np.log(tau[i] - lo[i])
     for i in range(N - 1):
         logs += np.log(x[i + 1])
         if np.isfinite(xv[i]):
@@ -184,7 +185,7 @@ def _f_derivatives(x, h, A0, A1, gm, eps2, grad, diag, off):
 
 @njit(cache=True, error_model='numpy')
 def _rows_transposed(R0, R1, wt, wy, wv, out):
-    """C^T w for the rows tau - hi <= 0 / lo - tau <= 0 (wt: (N, r), the weights of the
+    """C^T w for the rows tau - hi <= 0 / lo - tau <= 0 (wt: flat, the weights of the
     upper rows less those of the lower), -x <= 0 (wy) and x - xv <= 0 (wv)."""
     N, r = R0.shape
     for i in range(N - 1):
@@ -192,8 +193,8 @@ def _rows_transposed(R0, R1, wt, wy, wv, out):
     for k in range(N):
         c0, c1 = 0.0, 0.0
         for j in range(r):
-            c0 += wt[k, j] * R0[k, j]
-            c1 += wt[k, j] * R1[k, j]
+            c0 += wt[k * r + j] * R0[k, j]
+            c1 += wt[k * r + j] * R1[k, j]
         if k > 0:
             out[k - 1] += c0
         if k < N - 1:
@@ -201,11 +202,10 @@ def _rows_transposed(R0, R1, wt, wy, wv, out):
 
 
 @njit(cache=True, error_model='numpy')
-def _tridiagonal_solve(diag, off, rhs, out):
-    """Solve the symmetric tridiagonal system (LDL^T); False where a pivot is not positive."""
+def _ldl(diag, off, d, l):
+    """The LDL^T factors (d, l) of the symmetric tridiagonal matrix (diag, off); False
+    where a pivot is not positive."""
     n = len(diag)
-    d = np.empty(n)
-    l = np.empty(max(n - 1, 0))
     d[0] = diag[0]
     if not d[0] > 0.0:
         return False
@@ -214,6 +214,13 @@ def _tridiagonal_solve(diag, off, rhs, out):
         d[i] = diag[i] - l[i - 1] * off[i - 1]
         if not d[i] > 0.0:
             return False
+    return True
+
+
+@njit(cache=True, error_model='numpy')
+def _ldl_solve(d, l, rhs, out):
+    """Solve L D L^T out = rhs."""
+    n = len(d)
     out[0] = rhs[0]
     for i in range(1, n):
         out[i] = rhs[i] - l[i - 1] * out[i - 1]
@@ -221,7 +228,6 @@ def _tridiagonal_solve(diag, off, rhs, out):
         out[i] /= d[i]
     for i in range(n - 2, -1, -1):
         out[i] -= l[i] * out[i + 1]
-    return True
 
 
 @njit(cache=True, error_model='numpy')
@@ -230,54 +236,83 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
     Primal-dual interior point from the strictly feasible y0 (scaled down until it is).
     Returns (y, status): 0 converged, 1 no strictly feasible start, 2 iterations
     exhausted, 3 no progress (line search), 4 numerical failure.
+
+    Written in loops over preallocated arrays (no array expressions: those took numba
+    half a minute to compile). The torque rows (N, r) are held flat, T = N r of them; the
+    bound rows x >= 0 and x <= xv one per unknown, the upper one only where xv is finite
+    (fin = 1).
     """
     N, r = Rg.shape
     M = N - 1
+    T = N * r
     x = np.zeros(N + 1)
-    tau = np.empty((N, r))
-    fin = np.isfinite(xv)
+    tau = np.empty(T)
+    fin = np.empty(M)
+    for i in range(M):
+        fin[i] = 1.0 if np.isfinite(xv[i]) else 0.0
     # strictly feasible start
     c = 1.0
     for _ in range(60):
-        x[1:N] = c * y0
+        for i in range(M):
+            x[i + 1] = c * y0[i]
         if _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
             break
         c *= 0.5
     else:
         return y0, 1
     y = x[1:N].copy()
-    # slacks and duals of the rows: upper torque, lower torque, x >= 0, x <= xv
-    su, sl = hi - tau, tau - lo
-    sy = y.copy()
-    sv = np.where(fin, xv - y, 1.0)
-    n_rows = 2 * N * r + M + int(np.sum(fin))
+    # slacks s and duals l of the rows: upper torque (u), lower torque (l), x >= 0 (y),
+    # x <= xv (v)
+    su, sl, lu, ll = np.empty(T), np.empty(T), np.empty(T), np.empty(T)
+    sy, sv, ly, lv = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+    _slacks(y, tau, hi, lo, xv, fin, su, sl, sy, sv)
+    n_rows = 2 * T + M
+    for i in range(M):
+        n_rows += int(fin[i])
     mu0 = _f(x, h, A0, A1, gm, eps2) / n_rows
-    lu, ll, ly = mu0 / su, mu0 / sl, mu0 / sy
-    lv = np.where(fin, mu0 / sv, 0.0)
+    for i in range(T):
+        lu[i], ll[i] = mu0 / su[i], mu0 / sl[i]
+    for i in range(M):
+        ly[i] = mu0 / sy[i]
+        lv[i] = mu0 / sv[i] if fin[i] else 0.0
     grad, dg, og = np.empty(M), np.empty(M), np.empty(max(M - 1, 0))
-    rd, tmp, rhs, dy = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+    rd, tmp, rhs, dy, work = np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M)
     diag, off = np.empty(M), np.empty(max(M - 1, 0))
     dx = np.zeros(N + 1)
-    dtau = np.empty((N, r))
+    wt = np.empty(T)
+    wu, wl, wy, wv = np.empty(T), np.empty(T), np.empty(M), np.empty(M)
+    cu, cl, cy, cv = np.empty(T), np.empty(T), np.empty(M), np.empty(M)
+    dtau, dlu, dll = np.empty(T), np.empty(T), np.empty(T)
+    dsy, dsv, dly, dlv = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+    cy_, cv_ = np.empty(M), np.empty(M)
     xt = np.zeros(N + 1)
+    ld, ll_ = np.empty(M), np.empty(max(M - 1, 0))      # the LDL^T factors
+    ap, ad, slope, target = 0.0, 0.0, 0.0, 0.0
     for it in range(max_iter):
         _f_derivatives(x, h, A0, A1, gm, eps2, grad, dg, og)
-        _rows_transposed(R0, R1, lu - ll, ly, lv, tmp)
-        rd[:] = grad + tmp
-        gap = np.sum(lu * su) + np.sum(ll * sl) + np.sum(ly * sy) + np.sum(lv * sv * fin)
+        for i in range(T):
+            wt[i] = lu[i] - ll[i]
+        _rows_transposed(R0, R1, wt, ly, lv, tmp)
+        for i in range(M):
+            rd[i] = grad[i] + tmp[i]
+        gap = (_sum_products(lu, su) + _sum_products(ll, sl) + _sum_products(ly, sy)
+               + _sum_products3(lv, sv, fin))
         mu = gap / n_rows
         f = _f(x, h, A0, A1, gm, eps2)
         if not (np.isfinite(f) and np.isfinite(gap)):
             return y, 4
         # the normal matrix: f's Hessian + C^T (lambda / s) C, tridiagonal
-        wu, wl = lu / su, ll / sl
-        wy_, wv_ = ly / sy, np.where(fin, lv / sv, 0.0)
-        diag[:] = dg + wy_ + wv_
+        for i in range(T):
+            wu[i], wl[i] = lu[i] / su[i], ll[i] / sl[i]
+        for i in range(M):
+            wy[i] = ly[i] / sy[i]
+            wv[i] = lv[i] / sv[i] if fin[i] else 0.0
+            diag[i] = dg[i] + wy[i] + wv[i]
         off[:] = og
         for k in range(N):
             d00, d11, d01 = 0.0, 0.0, 0.0
             for j in range(r):
-                w = wu[k, j] + wl[k, j]
+                w = wu[k * r + j] + wl[k * r + j]
                 d00 += w * R0[k, j] * R0[k, j]
                 d11 += w * R1[k, j] * R1[k, j]
                 d01 += w * R0[k, j] * R1[k, j]
@@ -289,8 +324,9 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
                 off[k - 1] += d01
         # converged: the duality gap and the Newton decrement of the dual residual (the
         # reduction of f a step would bring) small against f
-        if not _tridiagonal_solve(diag, off, rd, dy):
+        if not _ldl(diag, off, ld, ll_):
             return y, 4
+        _ldl_solve(ld, ll_, rd, dy)
         decrement = np.dot(rd, dy)
         if gap < tol * f and decrement < tol * f:
             return y, 0
@@ -298,79 +334,139 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
         # corrector, centred at target = sigma mu with the predictor's second-order term;
         # 2: the same without that term, where 1 does not descend the barrier function
         sigma, target = 0.0, 0.0
-        cu, cl_, cy, cv = lu * su, ll * sl, ly * sy, lv * sv
+        for i in range(T):
+            cu[i], cl[i] = lu[i] * su[i], ll[i] * sl[i]
+        for i in range(M):
+            cy[i], cv[i] = ly[i] * sy[i], lv[i] * sv[i]
         for phase in range(3):
             # rhs = -rd + C^T (rc / s), rc = lambda s - target (+ second-order terms)
-            _rows_transposed(R0, R1, cu / su - cl_ / sl, cy / sy,
-                             np.where(fin, cv / sv, 0.0), tmp)
-            rhs[:] = -rd + tmp
-            if not _tridiagonal_solve(diag, off, rhs, dy):
-                return y, 4
-            dx[1:N] = dy
+            for i in range(T):
+                wt[i] = cu[i] / su[i] - cl[i] / sl[i]
+            for i in range(M):
+                cy_[i] = cy[i] / sy[i]
+                cv_[i] = cv[i] / sv[i] if fin[i] else 0.0
+            _rows_transposed(R0, R1, wt, cy_, cv_, tmp)
+            for i in range(M):
+                rhs[i] = -rd[i] + tmp[i]
+            _ldl_solve(ld, ll_, rhs, dy)
+            for i in range(M):
+                dx[i + 1] = dy[i]
             for k in range(N):
                 for j in range(r):
-                    dtau[k, j] = R0[k, j] * dx[k] + R1[k, j] * dx[k + 1]
-            # ds = -C dy; dlambda = W C dy - rc / s
-            dsu, dsl, dsy = -dtau, dtau, dy.copy()
-            dsv = np.where(fin, -dy, 0.0)
-            dlu, dll = wu * dtau - cu / su, -wl * dtau - cl_ / sl
-            dly = -wy_ * dy - cy / sy
-            dlv = np.where(fin, wv_ * dy - cv / sv, 0.0)
-            ap = min(1.0, _max_step(su, dsu), _max_step(sl, dsl), _max_step(sy, dsy),
-                     _max_step(sv, dsv))
-            ad = min(1.0, _max_step(lu, dlu), _max_step(ll, dll), _max_step(ly, dly),
-                     _max_step(lv, dlv))
+                    dtau[k * r + j] = R0[k, j] * dx[k] + R1[k, j] * dx[k + 1]
+            # ds = -C dy (dsu = -dtau, dsl = dtau); dlambda = W C dy - rc / s
+            for i in range(T):
+                dlu[i] = wu[i] * dtau[i] - cu[i] / su[i]
+                dll[i] = -wl[i] * dtau[i] - cl[i] / sl[i]
+            for i in range(M):
+                dsy[i] = dy[i]
+                dsv[i] = -dy[i] if fin[i] else 0.0
+                dly[i] = -wy[i] * dy[i] - cy[i] / sy[i]
+                dlv[i] = wv[i] * dy[i] - cv[i] / sv[i] if fin[i] else 0.0
+            ap = min(1.0, _max_step(su, dtau, -1.0), _max_step(sl, dtau, 1.0),
+                     _max_step(sy, dsy, 1.0), _max_step(sv, dsv, 1.0))
+            ad = min(1.0, _max_step(lu, dlu, 1.0), _max_step(ll, dll, 1.0),
+                     _max_step(ly, dly, 1.0), _max_step(lv, dlv, 1.0))
             if phase == 0:
-                aff = (np.sum((lu + ad * dlu) * (su + ap * dsu))
-                       + np.sum((ll + ad * dll) * (sl + ap * dsl))
-                       + np.sum((ly + ad * dly) * (sy + ap * dsy))
-                       + np.sum((lv + ad * dlv) * (sv + ap * dsv) * fin))
+                aff = 0.0
+                for i in range(T):
+                    aff += (lu[i] + ad * dlu[i]) * (su[i] + ap * -dtau[i])
+                a2 = 0.0
+                for i in range(T):
+                    a2 += (ll[i] + ad * dll[i]) * (sl[i] + ap * dtau[i])
+                a3 = 0.0
+                for i in range(M):
+                    a3 += (ly[i] + ad * dly[i]) * (sy[i] + ap * dsy[i])
+                a4 = 0.0
+                for i in range(M):
+                    a4 += (lv[i] + ad * dlv[i]) * (sv[i] + ap * dsv[i]) * fin[i]
+                aff = aff + a2 + a3 + a4
                 sigma = min(1.0, (aff / gap) ** 3)
                 target = sigma * mu
-                cu = lu * su + dlu * dsu - target
-                cl_ = ll * sl + dll * dsl - target
-                cy = ly * sy + dly * dsy - target
-                cv = np.where(fin, lv * sv + dlv * dsv - target, 0.0)
+                for i in range(T):
+                    cu[i] = lu[i] * su[i] + dlu[i] * -dtau[i] - target
+                    cl[i] = ll[i] * sl[i] + dll[i] * dtau[i] - target
+                for i in range(M):
+                    cy[i] = ly[i] * sy[i] + dly[i] * dsy[i] - target
+                    cv[i] = lv[i] * sv[i] + dlv[i] * dsv[i] - target if fin[i] else 0.0
                 continue
             # the step must descend the barrier function f - target sum log s (phase 2's
             # direction does: its matrix is positive definite and its right-hand side that
             # function's gradient)
-            _rows_transposed(R0, R1, target / su - target / sl, target / sy,
-                             np.where(fin, target / sv, 0.0), tmp)
-            slope = np.dot(grad + tmp, dy)
+            for i in range(T):
+                wt[i] = target / su[i] - target / sl[i]
+            for i in range(M):
+                cy_[i] = target / sy[i]
+                cv_[i] = target / sv[i] if fin[i] else 0.0
+            _rows_transposed(R0, R1, wt, cy_, cv_, tmp)
+            for i in range(M):
+                work[i] = grad[i] + tmp[i]
+            slope = np.dot(work, dy)
             if slope < 0.0 or phase == 2:
                 break
-            cu, cl_, cy = lu * su - target, ll * sl - target, ly * sy - target
-            cv = np.where(fin, lv * sv - target, 0.0)
+            for i in range(T):
+                cu[i], cl[i] = lu[i] * su[i] - target, ll[i] * sl[i] - target
+            for i in range(M):
+                cy[i] = ly[i] * sy[i] - target
+                cv[i] = lv[i] * sv[i] - target if fin[i] else 0.0
         if not slope < 0.0:
             return y, 3
         ap, ad = min(1.0, 0.99 * ap), min(1.0, 0.99 * ad)
         m0 = _merit(x, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, target, tau)
         while True:
-            xt[1:N] = y + ap * dy
+            for i in range(M):
+                xt[i + 1] = y[i] + ap * dy[i]
             if _merit(xt, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, target, tau) <= \
                     m0 + 1e-4 * ap * slope:
                 break
             ap *= 0.5
             if ap < 1e-12:
                 return y, 3
-        y = y + ap * dy
-        x[1:N] = y
+        for i in range(M):
+            y[i] = y[i] + ap * dy[i]
+            x[i + 1] = y[i]
         _torques(x, R0, R1, Rg, tau)
-        su, sl = hi - tau, tau - lo
-        sy = y.copy()
-        sv = np.where(fin, xv - y, 1.0)
-        lu, ll, ly = lu + ad * dlu, ll + ad * dll, ly + ad * dly
-        lv = np.where(fin, lv + ad * dlv, 0.0)
+        _slacks(y, tau, hi, lo, xv, fin, su, sl, sy, sv)
+        for i in range(T):
+            lu[i], ll[i] = lu[i] + ad * dlu[i], ll[i] + ad * dll[i]
+        for i in range(M):
+            ly[i] = ly[i] + ad * dly[i]
+            lv[i] = lv[i] + ad * dlv[i] if fin[i] else 0.0
     return y, 2
 
 
 @njit(cache=True, error_model='numpy')
-def _max_step(v, dv):
-    """The largest step a <= inf with v + a dv >= 0 (v > 0)."""
+def _slacks(y, tau, hi, lo, xv, fin, su, sl, sy, sv):
+    """The rows' slacks at y (tau its torques)."""
+    for i in range(tau.shape[0]):
+        su[i], sl[i] = hi[i] - tau[i], tau[i] - lo[i]
+    for i in range(y.shape[0]):
+        sy[i] = y[i]
+        sv[i] = xv[i] - y[i] if fin[i] else 1.0
+
+
+@njit(cache=True, error_model='numpy')
+def _sum_products(a, b):
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * b[i]
+    return total
+
+
+@njit(cache=True, error_model='numpy')
+def _sum_products3(a, b, c):
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * b[i] * c[i]
+    return total
+
+
+@njit(cache=True, error_model='numpy')
+def _max_step(v, dv, sign):
+    """The largest step a <= inf with v + a sign dv >= 0 (v > 0)."""
     a = np.inf
-    flat_v, flat_d = v.ravel(), dv.ravel()
-    for i in range(flat_v.size):
-        if flat_d[i] < 0.0:
-            a = min(a, -flat_v[i] / flat_d[i])
+    for i in range(v.shape[0]):
+        d = sign * dv[i]
+        if d < 0.0:
+            a = min(a, -v[i] / d)
     return a

@@ -136,7 +136,7 @@ def installed_node(workspace):
                                 stdout=out, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
     try:
-        # a fresh install has no numba cache: the first start compiles the kernels (~10 s)
+        # a fresh install has no numba cache: the first start compiles the kernels (~45 s)
         deadline = time.monotonic() + 180
         while f'[{NODE}]: ready' not in log.read_text():
             assert proc.poll() is None, f'the node exited {proc.returncode}:\n{_tail(log)}'

@@ -291,20 +291,24 @@ _rhs_inline = njit(cache=True, error_model='numpy', inline='always')(rhs.py_func
 @njit(cache=True, error_model='numpy')
 def _rk4(grid, coef, tau_lo, tau_hi, vst, eps2, y, h, k, kmax, val, der, tau, k1, k2, k3, k4, tmp,
          out):
-    """One RK4 step of length h from y (k1 = f(y) given); result in out."""
+    """
+    One RK4 step of length h from y (k1 = f(y) given); result in out.
+
+    The three stages are one loop around one inlined rhs: written out, each of its three
+    copies of rhs (and of the control law inside it) took numba seconds to compile.
+    """
     m = y.shape[0]
-    for i in range(m):
-        tmp[i] = y[i] + 0.5 * h * k1[i]
-    _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der,
-                                tau, k2)
-    for i in range(m):
-        tmp[i] = y[i] + 0.5 * h * k2[i]
-    _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der,
-                                tau, k3)
-    for i in range(m):
-        tmp[i] = y[i] + h * k3[i]
-    _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val, der,
-                                tau, k4)
+    for stage in range(3):
+        if stage == 0:
+            c, src, dst = 0.5 * h, k1, k2
+        elif stage == 1:
+            c, src, dst = 0.5 * h, k2, k3
+        else:
+            c, src, dst = h, k3, k4
+        for i in range(m):
+            tmp[i] = y[i] + c * src[i]
+        _, _, _, k, _ = _rhs_inline(grid, coef, tau_lo, tau_hi, vst, eps2, tmp, k, kmax, val,
+                                    der, tau, dst)
     for i in range(m):
         out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return k

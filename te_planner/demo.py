@@ -47,9 +47,9 @@ def _series(response):
 
 def phase_plane(path, q, qd):
     """(s, sd) of sampled joint states on the path: nearest point of a dense table."""
+    from scipy.spatial import cKDTree
     table_s = np.linspace(0.0, path.length, 20001)
-    table_q = path(table_s)
-    s = np.array([table_s[np.argmin(np.sum((table_q - qk) ** 2, axis=1))] for qk in q])
+    s = table_s[cKDTree(path(table_s)).query(np.asarray(q))[1]]
     sd = np.linalg.norm(qd, axis=1) / np.linalg.norm(path(s, 1), axis=1)
     return s, sd
 

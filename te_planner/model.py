@@ -305,6 +305,10 @@ class RobotModel:
 
     def forward_dynamics(self, q, qd, tau):
         """Joint accelerations (n,) under torques tau (n,); other joints held still."""
+        if len(self._iv) == self._model.nv:
+            # every joint planned: the articulated-body algorithm, one call
+            return pin.aba(self._model, self._data, self.configuration(q), self._full(qd),
+                           self._full(tau))[self._iv].copy()
         h = self.rnea(q, qd, np.zeros(self.n))
         return np.linalg.solve(self.mass_matrix(q), tau - h)
 

@@ -53,8 +53,8 @@ class TrackingResult:
 
 
 def _hermite(t_ref, q, qd, t):
-    t = np.clip(t, t_ref[0], t_ref[-1])
-    k = int(np.clip(np.searchsorted(t_ref, t, side='right') - 1, 0, len(t_ref) - 2))
+    t = min(max(t, t_ref[0]), t_ref[-1])
+    k = min(max(int(np.searchsorted(t_ref, t, side='right')) - 1, 0), len(t_ref) - 2)
     h = t_ref[k + 1] - t_ref[k]
     r = (t - t_ref[k]) / h
     r2, r3 = r * r, r * r * r

@@ -256,29 +256,29 @@ def test_energy_weights_and_point_budget_parameters(client):
                     ParameterType.PARAMETER_INTEGER).successful
 
 
-def _run_node(args, timeout=60):
-    env = os.environ.copy()
-    return subprocess.run([sys.executable, '-m', 'te_planner', '--ros-args', *args],
-                          capture_output=True, text=True, timeout=timeout, env=env)
-
-
 def test_bad_start_parameter_stops_with_a_message():
     isolate_ros()
-    out = _run_node(['-p', 'method:=rrt'])
-    assert out.returncode == 2
-    assert "cannot start: method 'rrt' is unknown" in out.stderr
-    assert 'Traceback' not in out.stderr
-    out = _run_node(['-p', 'urdf_file:=/nonexistent/robot.urdf'])
-    assert out.returncode == 2 and "urdf_file '/nonexistent/robot.urdf' cannot be read" in \
-        out.stderr and 'Traceback' not in out.stderr
-    for arg, text in [('sample_period:=0.0', 'Parameter sample_period out of range'),
-                      ('torque_limits:=[30,15]', "expecting type 'DOUBLE_ARRAY'"),
-                      ('torque_limits:=[-1.0,2.0]', "torque_limits of joint 'joint1' is -1.0"),
-                      ('hold_positions:=[1.0,0.0,0.0]',
-                       'hold_positions has 3 entries; the model has 2 joints')]:
-        out = _run_node(['-p', arg])
-        assert out.returncode == 2 and text in out.stderr, (arg, out.stderr)
-        assert 'Traceback' not in out.stderr
+    cases = [('method:=rrt', "cannot start: method 'rrt' is unknown"),
+             ('urdf_file:=/nonexistent/robot.urdf',
+              "urdf_file '/nonexistent/robot.urdf' cannot be read"),
+             ('sample_period:=0.0', 'Parameter sample_period out of range'),
+             ('torque_limits:=[30,15]', "expecting type 'DOUBLE_ARRAY'"),
+             ('torque_limits:=[-1.0,2.0]', "torque_limits of joint 'joint1' is -1.0"),
+             ('hold_positions:=[1.0,0.0,0.0]',
+              'hold_positions has 3 entries; the model has 2 joints')]
+    # all started at once: each stops at start-up
+    procs = [subprocess.Popen([sys.executable, '-m', 'te_planner', '--ros-args', '-p', arg],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for arg, _ in cases]
+    try:
+        errors = [proc.communicate(timeout=60)[1] for proc in procs]
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
+    for (arg, text), proc, err in zip(cases, procs, errors):
+        assert proc.returncode == 2 and text in err, (arg, proc.returncode, err)
+        assert 'Traceback' not in err, (arg, err)
 
 
 def test_params_file_and_sigterm(tmp_path):

@@ -286,7 +286,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
     dsy, dsv, dly, dlv = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
     cy_, cv_ = np.empty(M), np.empty(M)
     xt = np.zeros(N + 1)
-    ld, ll_ = np.empty(M), np.empty(max(M - 1, 0))      # the LDL^T factors
+    piv, low = np.empty(M), np.empty(max(M - 1, 0))     # the LDL^T factors
     ap, ad, slope, target = 0.0, 0.0, 0.0, 0.0
     for it in range(max_iter):
         _f_derivatives(x, h, A0, A1, gm, eps2, grad, dg, og)
@@ -324,9 +324,9 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
                 off[k - 1] += d01
         # converged: the duality gap and the Newton decrement of the dual residual (the
         # reduction of f a step would bring) small against f
-        if not _ldl(diag, off, ld, ll_):
+        if not _ldl(diag, off, piv, low):
             return y, 4
-        _ldl_solve(ld, ll_, rd, dy)
+        _ldl_solve(piv, low, rd, dy)
         decrement = np.dot(rd, dy)
         if gap < tol * f and decrement < tol * f:
             return y, 0
@@ -348,7 +348,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
             _rows_transposed(R0, R1, wt, cy_, cv_, tmp)
             for i in range(M):
                 rhs[i] = -rd[i] + tmp[i]
-            _ldl_solve(ld, ll_, rhs, dy)
+            _ldl_solve(piv, low, rhs, dy)
             for i in range(M):
                 dx[i + 1] = dy[i]
             for k in range(N):

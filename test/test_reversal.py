@@ -17,9 +17,12 @@ import pytest
 from te_planner.examples import random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath, reversals
+from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
+from te_planner.pmp.ladder import (FINE_SEED_INTERVALS, SEED_INTERVALS, SEED_TURN_SPAN,
+                                   seed_nodes)
 
-from conftest import direct_converged
+from conftest import ARM_PATHS, direct_converged
 
 A, B, C = [0.0, 0.0], [1.0, 0.5], [0.5, 0.2]
 CASES = {
@@ -238,20 +241,74 @@ def test_a_failing_shooting_leaves_time_for_the_direct_answer(arm):
     assert r.cost == pytest.approx(alone.cost, rel=1e-12)
 
 
-def test_a_sharp_turn_walk_is_shot_from_the_whole_grid_solution(arm):
+def test_a_sharp_turn_walk_is_shot_from_the_whole_grid_solution(arm, monkeypatch):
     """
-    The 200-waypoint walk of 0.02 rad steps at eps^2 = 0.005: every strategy from the coarse
-    seeds fails and the shot from the interior-point solution on the whole grid (refined at
-    the walk's sharp turns) converges. With that solution at a duality gap of 1e-9 instead
-    of 1e-8 it did not ('a segment fails on both sides of the current iterate', and direct
-    answered). The optimum is below direct's answer on the same grid (which converges from
-    above) by about 1 % (docs/limitations.md, sharp turns).
+    The 200-waypoint walk of 0.02 rad steps at eps^2 = 0.005 with every rung of the ladder
+    failing (as they all did from seeds that did not resolve its turns): the shot from the
+    interior-point solution on the whole grid (refined at the walk's sharp turns)
+    converges. With that solution at a duality gap of 1e-9 instead of 1e-8 it did not ('a
+    segment fails on both sides of the current iterate', and direct answered). The optimum
+    is below direct's answer on the same grid (which converges from above) by about 1 %
+    (docs/limitations.md, sharp turns).
+    """
+    import te_planner.pmp
+
+    def every_rung_fails(problem):
+        raise te_planner.pmp.PmpFailure('every rung failed (the test)')
+    monkeypatch.setattr(te_planner.pmp, 'solve', every_rung_fails)
+    w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
+    settings = PlannerSettings(planning_timeout=60.0)
+    r = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'pmp', settings)
+    assert r.success and r.method == 'pmp', r.message
+    assert r.message.split('; ')[1].startswith('multiple shooting (') and \
+        'before it: every rung failed (the test)' in r.message, r.message
+    direct = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
+    assert 0.97 * direct.cost < r.cost < direct.cost, (r.cost, direct.cost)
+
+
+def test_the_seed_grid_resolves_sharp_turns(arm):
+    """
+    seed_nodes: the intervals spaced like JointPath.grid, and at sharp turns none spanning
+    more than SEED_TURN_SPAN turning lengths on the SEED_INTERVALS seed (proportionally
+    fewer on a finer one), down to the plan's own grid intervals. The turning length here
+    is JointPath's (from the spline), not the path dynamics' tables that seed_nodes reads.
+    """
+    for w in (ARM_PATHS['s_curve'], _walk(30, 0), _walk(200, 7, 0.02)):
+        path = JointPath(w)
+        pd = compute_path_dynamics(arm, path, path.grid(1000))
+        rho = path.turning_length(pd.s)
+        for n in (SEED_INTERVALS, FINE_SEED_INTERVALS):
+            nodes = seed_nodes(pd, n)
+            xi = np.linspace(0.0, 1.0, n + 1)
+            spaced = np.unique(np.searchsorted(pd.s, 0.5 * pd.length * (1 - np.cos(np.pi * xi))))
+            assert np.all(np.isin(spaced, nodes)) and nodes[0] == 0 and \
+                nodes[-1] == len(pd.s) - 1
+            allowed = SEED_TURN_SPAN * SEED_INTERVALS / n
+
+            def too_long(grid):
+                # an interval split evenly ends on the first grid point past its share
+                return [(a, b) for a, b in zip(grid[:-1], grid[1:])
+                        if pd.s[b] - pd.s[a] > allowed * np.min(rho[a:b + 1])
+                        + np.max(np.diff(pd.s[a:b + 1])) + 1e-12]
+            assert not too_long(nodes)
+            if w is ARM_PATHS['s_curve']:          # a smooth path: nothing added
+                assert np.array_equal(nodes, spaced)
+            else:                                  # the walks: spaced alone spans too much
+                assert too_long(spaced) and len(nodes) > len(spaced)
+
+
+def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm):
+    """
+    The same walk at eps^2 = 0.005, where every rung from the seeds failed (and only the
+    shot from the whole-grid solution converged, at a duality gap of 1e-8 but not at 1e-9)
+    while the seed's intervals spanned up to 42 turning lengths: with the seed refined at
+    the turns (seed_nodes), multiple shooting from the first seed converges, below direct's
+    answer on the same grid by about 1 %.
     """
     w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
     settings = PlannerSettings(planning_timeout=60.0)
     r = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'pmp', settings)
     assert r.success and r.method == 'pmp', r.message
-    # the seeds' rungs failed before it (their reasons are in the message)
-    assert 'multiple shooting on a finer seed: ' in r.message, r.message
+    assert r.message.split('; ')[1].startswith('multiple shooting ('), r.message
     direct = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
     assert 0.97 * direct.cost < r.cost < direct.cost, (r.cost, direct.cost)

@@ -18,6 +18,7 @@ from .common import PmpFailure, free_time_guess, seed_arcs, velocity_excess
 
 SEED_INTERVALS = 150   # intervals of the coarse direct solution that seeds multiple shooting
 FINE_SEED_INTERVALS = 400   # the same for a second attempt, where the first fails
+SEED_TURN_SPAN = 1.0   # turning lengths a SEED_INTERVALS seed interval spans at most
 SEGMENTS = 64          # segments of multiple shooting, at equal fractions of the seed's time
 
 
@@ -74,10 +75,41 @@ class Problem:
 
 
 def seed_nodes(pd, n):
-    """About n grid intervals of pd, spaced like JointPath.grid (clustered at the ends)."""
+    """
+    About n grid intervals of pd, spaced like JointPath.grid (clustered at the ends), and
+    more where the path turns sharply: a seed interval spans at most SEED_TURN_SPAN
+    turning lengths |q'| / |q''| (the least at pd's grid points in it) on the
+    SEED_INTERVALS seed, proportionally fewer on a finer one, down to pd's own grid
+    points. On a smooth path that adds nothing; at a random walk's sharp turns the seed
+    resolves the rise and fall of sd that the optimum has there.
+    """
     xi = np.linspace(0.0, 1.0, n + 1)
     want = 0.5 * pd.length * (1.0 - np.cos(np.pi * xi))
-    return np.unique(np.clip(np.searchsorted(pd.s, want), 0, len(pd.s) - 1))
+    nodes = np.unique(np.clip(np.searchsorted(pd.s, want), 0, len(pd.s) - 1))
+    if len(nodes) < 2:
+        return nodes
+    d1 = np.linalg.norm(pd.dq, axis=1)
+    d2 = np.linalg.norm(pd.ddq, axis=1)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        rho = np.where(d2 > 0.0, d1 / np.where(d2 > 0.0, d2, 1.0), np.inf)
+    a, b = nodes[:-1], nodes[1:]
+    least = np.minimum(np.minimum.reduceat(rho, a), rho[b])
+    span = pd.s[b] - pd.s[a]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        parts = np.ceil(span * n / (SEED_INTERVALS * SEED_TURN_SPAN) / least)
+    parts = np.nan_to_num(parts, nan=1.0, posinf=np.inf)
+    # an interval split into as many parts as pd has in it takes all of pd's points (pd's
+    # own grid is finer at the turn: equal parts would leave some of its intervals
+    # merged); any other into equal parts, each ending on pd's first point past it
+    full = parts >= b - a
+    parts = np.where(full, b - a, np.maximum(parts, 1.0)).astype(int)
+    if not np.any(parts > 1):
+        return nodes
+    k = np.repeat(np.arange(len(a)), parts - 1)
+    j = np.arange(len(k)) - np.repeat(np.cumsum(parts - 1) - (parts - 1), parts - 1) + 1
+    extra = np.where(full[k], a[k] + j,
+                     np.searchsorted(pd.s, pd.s[a[k]] + span[k] * j / parts[k]))
+    return np.unique(np.concatenate([nodes, extra]))
 
 
 def _single(p):

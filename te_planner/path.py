@@ -24,6 +24,14 @@ REFINE_GROWTH = 8        # the refined grid has at most this many times the inte
 REFINE_MOST = 50000      # and at most this many (more only where the grid had them before)
 
 
+def turning_length_of(dq, ddq):
+    """|q'| / |q''| of the derivatives dq, ddq (..., n) of a path (inf where q'' = 0)."""
+    d1 = np.linalg.norm(dq, axis=-1)
+    d2 = np.linalg.norm(ddq, axis=-1)
+    with np.errstate(divide='ignore'):
+        return np.where(d2 > 0.0, d1 / np.where(d2 > 0.0, d2, 1.0), np.inf)
+
+
 class JointPath:
     """
     A C2 joint path through waypoints.
@@ -93,10 +101,7 @@ class JointPath:
     def turning_length(self, s):
         """|q'(s)| / |q''(s)|: how far along s the tangent turns by about a radian (small at
         a sharp turn, where |q'| nearly vanishes; inf on a straight line)."""
-        d1 = np.linalg.norm(self(s, 1), axis=-1)
-        d2 = np.linalg.norm(self(s, 2), axis=-1)
-        with np.errstate(divide='ignore'):
-            return np.where(d2 > 0.0, d1 / np.where(d2 > 0.0, d2, 1.0), np.inf)
+        return turning_length_of(self(s, 1), self(s, 2))
 
     def refine_turns(self, grid, per_turn):
         """

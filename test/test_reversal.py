@@ -271,7 +271,8 @@ def test_the_seed_grid_resolves_sharp_turns(arm):
     seed_nodes: the intervals spaced like JointPath.grid, and at sharp turns none spanning
     more than SEED_TURN_SPAN turning lengths on the SEED_INTERVALS seed (proportionally
     fewer on a finer one), down to the plan's own grid intervals. The turning length here
-    is JointPath's (from the spline), not the path dynamics' tables that seed_nodes reads.
+    is JointPath's, from the spline at the grid points, not from the path dynamics' tables
+    that seed_nodes reads.
     """
     for w in (ARM_PATHS['s_curve'], _walk(30, 0), _walk(200, 7, 0.02)):
         path = JointPath(w)

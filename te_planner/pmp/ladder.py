@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..path import turning_length_of
 from . import multiple, phases, single
 from .common import PmpFailure, free_time_guess, seed_arcs, velocity_excess
 
@@ -88,10 +89,7 @@ def seed_nodes(pd, n):
     nodes = np.unique(np.clip(np.searchsorted(pd.s, want), 0, len(pd.s) - 1))
     if len(nodes) < 2:
         return nodes
-    d1 = np.linalg.norm(pd.dq, axis=1)
-    d2 = np.linalg.norm(pd.ddq, axis=1)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        rho = np.where(d2 > 0.0, d1 / np.where(d2 > 0.0, d2, 1.0), np.inf)
+    rho = turning_length_of(pd.dq, pd.ddq)
     a, b = nodes[:-1], nodes[1:]
     least = np.minimum(np.minimum.reduceat(rho, a), rho[b])
     span = pd.s[b] - pd.s[a]

@@ -298,18 +298,26 @@ def test_the_seed_grid_resolves_sharp_turns(arm):
                 assert too_long(spaced) and len(nodes) > len(spaced)
 
 
-def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm):
+@pytest.mark.parametrize('eps2', [0.1, 0.005])
+def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm, eps2):
     """
-    The same walk at eps^2 = 0.005, where every rung from the seeds failed (and only the
-    shot from the whole-grid solution converged, at a duality gap of 1e-8 but not at 1e-9)
-    while the seed's intervals spanned up to 42 turning lengths: with the seed refined at
-    the turns (seed_nodes), multiple shooting from the first seed converges, below direct's
-    answer on the same grid by about 1 %.
+    The same walk at eps^2 = 0.1 and 0.005. At 0.005 every rung from the seeds failed (and
+    only the shot from the whole-grid solution converged, at a duality gap of 1e-8 but not
+    at 1e-9) while the seed's intervals spanned up to 42 turning lengths; with the seed
+    refined at the turns (seed_nodes), multiple shooting from the first seed converges. At
+    0.1 its fine pass then stalled at a junction residual of 1e-7, below the tolerance
+    (1e-6) but above its own target (1e-9), and the finer seed answered after it: an
+    iterate below the tolerance from which no step descends is now the answer. Both below
+    direct's answer on the same grid (which converges from above) by 1-1.5 %.
     """
     w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
     settings = PlannerSettings(planning_timeout=60.0)
-    r = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'pmp', settings)
+    r = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'pmp', settings)
     assert r.success and r.method == 'pmp', r.message
+    # answered by the first seed's rung: no multiple shooting failed before it
     assert r.message.split('; ')[1].startswith('multiple shooting ('), r.message
-    direct = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
+    assert 'multiple shooting: ' not in r.message, r.message
+    residual = float(r.message.split('residual ')[1].split(',')[0])
+    assert residual < settings.tolerance, r.message
+    direct = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'direct', settings)
     assert 0.97 * direct.cost < r.cost < direct.cost, (r.cost, direct.cost)

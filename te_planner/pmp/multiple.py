@@ -968,7 +968,7 @@ def _end_lam1(prob, Z, col, seg, sd_target):
 
 
 def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=False,
-            stall=0.0):
+            stall=0.0, floor=0.0):
     """
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
     arrivals, merit). A given J serves the first step, and every Jacobian the next steps
@@ -984,7 +984,8 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
     of a dip between two arcs of one joint (the problem returned is then a new one); not
     with keep_junctions (a warm start keeps them). Below a merit of stall, an iterate from
     which no step descends, or after a step that did not halve the merit, is returned as
-    it is (the noise floor of the shots).
+    it is (the noise floor of the shots); below floor, only one from which no step
+    descends.
     """
     R, out = prob.residual(Z)
     if R is None:
@@ -1016,7 +1017,7 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
             # the joined segment does not reach its end: the step with the junction kept
             step = _descent(prob, Z, R, J, rscale, drop=False)
         if step is None:
-            if merit < stall:
+            if merit < max(stall, floor):
                 return prob, Z, zscale, rscale, J, out, merit
             raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
                              f'{merit:.2e})')
@@ -1406,7 +1407,8 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
     prob, Z, zscale, rscale, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol,
                                                  stall=tol)
     prob.dt = T / n_steps
-    prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J)
+    prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J,
+                                                     floor=tol)
     ls = lam2_scale(pd, eps2, seed.u_scale)
     # a warm start at another eps starts unforced (there the torque arcs are others; a
     # forced junction's unknowns are a fixed one's)

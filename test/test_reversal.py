@@ -303,8 +303,9 @@ def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm, eps2
     """
     The same walk at eps^2 = 0.1 and 0.005. At 0.005 every rung from the seeds failed (and
     only the shot from the whole-grid solution converged, at a duality gap of 1e-8 but not
-    at 1e-9) while the seed's intervals spanned up to 42 turning lengths; with the seed
-    refined at the turns (seed_nodes), multiple shooting from the first seed converges. At
+    at 1e-9) while the seeds' intervals spanned up to 42 turning lengths (the 400-interval
+    seed's); with the seeds refined at the turns (seed_nodes), multiple shooting from the
+    first seed converges. At
     0.1 its fine pass then stalled at a junction residual of 1e-7, below the tolerance
     (1e-6) but above its own target (1e-9), and the finer seed answered after it: an
     iterate below the tolerance from which no step descends is now the answer. Both below

@@ -283,7 +283,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
     wu, wl, wy, wv = np.empty(T), np.empty(T), np.empty(M), np.empty(M)
     cu, cl, cy, cv = np.empty(T), np.empty(T), np.empty(M), np.empty(M)
     dtau, dlu, dll = np.empty(T), np.empty(T), np.empty(T)
-    dsy, dsv, dly, dlv = np.empty(M), np.empty(M), np.empty(M), np.empty(M)
+    dsv, dly, dlv = np.empty(M), np.empty(M), np.empty(M)
     cy_, cv_ = np.empty(M), np.empty(M)
     xt = np.zeros(N + 1)
     piv, low = np.empty(M), np.empty(max(M - 1, 0))     # the LDL^T factors
@@ -354,17 +354,16 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
             for k in range(N):
                 for j in range(r):
                     dtau[k * r + j] = R0[k, j] * dx[k] + R1[k, j] * dx[k + 1]
-            # ds = -C dy (dsu = -dtau, dsl = dtau); dlambda = W C dy - rc / s
+            # ds = -C dy (dsu = -dtau, dsl = dtau, dsy = dy); dlambda = W C dy - rc / s
             for i in range(T):
                 dlu[i] = wu[i] * dtau[i] - cu[i] / su[i]
                 dll[i] = -wl[i] * dtau[i] - cl[i] / sl[i]
             for i in range(M):
-                dsy[i] = dy[i]
                 dsv[i] = -dy[i] if fin[i] else 0.0
                 dly[i] = -wy[i] * dy[i] - cy[i] / sy[i]
                 dlv[i] = wv[i] * dy[i] - cv[i] / sv[i] if fin[i] else 0.0
             ap = min(1.0, _max_step(su, dtau, -1.0), _max_step(sl, dtau, 1.0),
-                     _max_step(sy, dsy, 1.0), _max_step(sv, dsv, 1.0))
+                     _max_step(sy, dy, 1.0), _max_step(sv, dsv, 1.0))
             ad = min(1.0, _max_step(lu, dlu, 1.0), _max_step(ll, dll, 1.0),
                      _max_step(ly, dly, 1.0), _max_step(lv, dlv, 1.0))
             if phase == 0:
@@ -376,7 +375,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
                     a2 += (ll[i] + ad * dll[i]) * (sl[i] + ap * dtau[i])
                 a3 = 0.0
                 for i in range(M):
-                    a3 += (ly[i] + ad * dly[i]) * (sy[i] + ap * dsy[i])
+                    a3 += (ly[i] + ad * dly[i]) * (sy[i] + ap * dy[i])
                 a4 = 0.0
                 for i in range(M):
                     a4 += (lv[i] + ad * dlv[i]) * (sv[i] + ap * dsv[i]) * fin[i]
@@ -387,7 +386,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
                     cu[i] = lu[i] * su[i] + dlu[i] * -dtau[i] - target
                     cl[i] = ll[i] * sl[i] + dll[i] * dtau[i] - target
                 for i in range(M):
-                    cy[i] = ly[i] * sy[i] + dly[i] * dsy[i] - target
+                    cy[i] = ly[i] * sy[i] + dly[i] * dy[i] - target
                     cv[i] = lv[i] * sv[i] + dlv[i] * dsv[i] - target if fin[i] else 0.0
                 continue
             # the step must descend the barrier function f - target sum log s (phase 2's

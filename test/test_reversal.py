@@ -19,6 +19,7 @@ from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath, reversals
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
+from te_planner.pmp import multiple
 from te_planner.pmp.ladder import (FINE_SEED_INTERVALS, SEED_INTERVALS, SEED_TURN_SPAN,
                                    seed_nodes)
 
@@ -299,7 +300,7 @@ def test_the_seed_grid_resolves_sharp_turns(arm):
 
 
 @pytest.mark.parametrize('eps2', [0.1, 0.005])
-def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm, eps2):
+def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm, eps2, monkeypatch):
     """
     The same walk at eps^2 = 0.1 and 0.005. At 0.005 every rung from the seeds failed (and
     only the shot from the whole-grid solution converged, at a duality gap of 1e-8 but not
@@ -307,14 +308,23 @@ def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm, eps2
     seed's); with the seeds refined at the turns (seed_nodes), multiple shooting from the
     first seed converges. At
     0.1 its fine pass then stalled at a junction residual of 1e-7, below the tolerance
-    (1e-6) but above its own target (1e-9), and the finer seed answered after it: an
-    iterate below the tolerance from which no step descends is now the answer. Both below
-    direct's answer on the same grid (which converges from above) by 1-1.5 %.
+    (1e-6) but above its own target (1e-9), and the finer seed answered after it; then
+    (an iterate below the tolerance from which no step descends being the answer) it took
+    eight Jacobians more from 2.2e-7 to 1.03e-7, its steps' noise. Now the fine pass stops
+    as the coarse one does, at the first step below the tolerance that does not halve the
+    junction residual: it reuses the coarse pass's Jacobian and needs no new one. Both
+    below direct's answer on the same grid (which converges from above) by 1-1.5 %.
     """
     w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
     settings = PlannerSettings(planning_timeout=60.0)
+    jacobians = []                          # (the pass's step, per Jacobian)
+    jacobian = multiple._Problem.jacobian
+    monkeypatch.setattr(multiple._Problem, 'jacobian',
+                        lambda prob, *a: jacobians.append(prob.dt) or jacobian(prob, *a))
     r = Planner(arm).plan(arm.joint_names, w, eps2 ** 0.5, 'pmp', settings)
     assert r.success and r.method == 'pmp', r.message
+    # the fine pass's Jacobians: those at its step, a quarter of the coarse pass's
+    assert sum(dt < max(jacobians) for dt in jacobians) <= 1, jacobians
     # answered by the first seed's rung: no multiple shooting failed before it
     assert r.message.split('; ')[1].startswith('multiple shooting ('), r.message
     assert 'multiple shooting: ' not in r.message, r.message

@@ -968,7 +968,7 @@ def _end_lam1(prob, Z, col, seg, sd_target):
 
 
 def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=False,
-            stall=0.0, floor=0.0):
+            stall=0.0):
     """
     Damped Newton on the junction conditions; returns (prob, Z, zscale, rscale, J,
     arrivals, merit). A given J serves the first step, and every Jacobian the next steps
@@ -984,8 +984,7 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
     of a dip between two arcs of one joint (the problem returned is then a new one); not
     with keep_junctions (a warm start keeps them). Below a merit of stall, an iterate from
     which no step descends, or after a step that did not halve the merit, is returned as
-    it is (the noise floor of the shots); below floor, only one from which no step
-    descends.
+    it is (the noise floor of the shots).
     """
     R, out = prob.residual(Z)
     if R is None:
@@ -1017,7 +1016,7 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
             # the joined segment does not reach its end: the step with the junction kept
             step = _descent(prob, Z, R, J, rscale, drop=False)
         if step is None:
-            if merit < max(stall, floor):
+            if merit < stall:
                 return prob, Z, zscale, rscale, J, out, merit
             raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
                              f'{merit:.2e})')
@@ -1403,12 +1402,14 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
         nodes = _split(seed, nodes, np.flatnonzero(~ok), s_a, s_b)
     # the coarse pass starts the fine one: where its Newton stalls below tol (on the
     # noise of its coarser steps: the UR5's 1000-waypoint sine path at 1e-3, 6e-8 against
-    # its 1e-8), the fine pass goes on from there
+    # its 1e-8), the fine pass goes on from there; it stops the same way on its own steps'
+    # noise (the built-in arm's 0.02 rad 200-waypoint walk at eps^2 = 0.1: 2.2e-7 after two
+    # steps, where eight more Jacobians went on to 1.03e-7)
     prob, Z, zscale, rscale, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol,
                                                  stall=tol)
     prob.dt = T / n_steps
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J,
-                                                     floor=tol)
+                                                     stall=tol)
     ls = lam2_scale(pd, eps2, seed.u_scale)
     # a warm start at another eps starts unforced (there the torque arcs are others; a
     # forced junction's unknowns are a fixed one's)
@@ -1453,7 +1454,7 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
     Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol,
-                                                     J=warm.J, keep_junctions=True)
+                                                     J=warm.J, keep_junctions=True, stall=tol)
     again = replace(warm, Z=Z, J=J, zscale=zscale, rscale=rscale, eps2=eps2)
     return _finish(prob, Z, out, merit, again)
 

@@ -336,6 +336,43 @@ def _step_to(grid, coef, tlo, thi, vst, eps2, y, hs, s_full, target, kk, kmax, v
 
 
 @njit(cache=True, error_model='numpy')
+def _substeps_to(grid, coef, tlo, thi, vst, eps2, y, h, target, kk, kmax, val, der, tau, k1,
+                 k2, k3, k4, tmp, ys, yq, out):
+    """
+    The partial step from y to s = target, of about h, in sub-steps of h / NSUB, the last one
+    by Newton onto target (_step_to): for a step to the end of a shot in which the control
+    law switches (one RK4 step across the switch errs by the step's length times the jump
+    of the control). The end state in out; returns (length, interval hint, ok): not ok
+    (out unchanged) where the sub-steps come to rest first.
+    """
+    for i in range(5):
+        ys[i] = y[i]
+    hsub = h / NSUB
+    done = 0.0
+    for _ in range(2 * NSUB):
+        _, _, _, kk, _ = rhs(grid, coef, tlo, thi, vst, eps2, ys, kk, kmax, val, der, tau, k1)
+        kk = _rk4(grid, coef, tlo, thi, vst, eps2, ys, hsub, kk, kmax, val, der, tau, k1, k2,
+                  k3, k4, tmp, yq)
+        if yq[1] <= 0.0:
+            return h, kk, False
+        if yq[0] >= target:
+            break
+        for i in range(5):
+            ys[i] = yq[i]
+        done += hsub
+    if yq[0] < target:
+        return h, kk, False
+    # k1 = f(ys) from the loop's last rhs
+    hl, kk = _step_to(grid, coef, tlo, thi, vst, eps2, ys, hsub, yq[0], target, kk, kmax, val,
+                      der, tau, k1, k2, k3, k4, tmp, yq)
+    if yq[1] <= 0.0:
+        return h, kk, False
+    for i in range(5):
+        out[i] = yq[i]
+    return done + hl, kk, True
+
+
+@njit(cache=True, error_model='numpy')
 def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, lam2_0, dt,
           max_steps, record, rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H):
     """
@@ -377,6 +414,7 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
     yn = np.empty(5)
     ye = np.empty(5)
     ys = np.empty(5)
+    yq = np.empty(5)
     sk1 = np.empty(5)
     kk = 0
     KMAX = grid.shape[0] - 2
@@ -463,6 +501,17 @@ def shoot(grid, coef, tau_lo, tau_hi, vst, eps2, s_f, breaks, s0, sd0, lam1_0, l
             # s crosses s_f inside the step
             h, kk = _step_to(grid, coef, tlo, thi, vst, eps2, y, hs, yn[0], s_f, kk, KMAX,
                              val, der, tau, k1, k2, k3, k4, tmp, ye)
+            if ye[1] > 0.0:
+                _, arc_e, _, kk, j_e = rhs(grid, coef, tlo, thi, vst, eps2, ye, kk, KMAX, val,
+                                           der, tau, k5)
+                if arc_e != arc or j_e != jj:
+                    # the law switches inside this last step: in sub-steps, as a full step
+                    # with a switch is redone (k1 = f(y) is recomputed: sk1 is the scratch)
+                    h2, kk, ok = _substeps_to(grid, coef, tlo, thi, vst, eps2, y, h, s_f, kk,
+                                              KMAX, val, der, tau, sk1, k2, k3, k4, tmp, ys,
+                                              yq, ye)
+                    if ok:
+                        h = h2
             status = PASSED_END
             stop = ye[1] <= 0.0       # it stops first, before s_f or just past it
         if stop:

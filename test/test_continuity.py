@@ -1,0 +1,46 @@
+"""
+A shot motion is continuous: each node is where the motion from the node before arrives
+(ShotMotion.state integrates it there with that node's control law, as the samples are).
+
+On TALOS's left arm (an arm no other test uses), a 4-waypoint walk at eps^2 = 1e-4, a
+segment of multiple shooting ends on the entry of a velocity boundary arc just after it
+leaves the upper torque limit: its last, partial step (by Newton onto the entry) was one
+RK4 step across that switch of the control law, and its end, the next segment's start,
+was 1.5e-4 (3.6e-5 of the largest sd) off the motion arriving there: a jump of the
+published velocity. Such a step is now taken in sub-steps, as a full step with a switch
+is (kernel._substeps_to).
+"""
+
+import numpy as np
+import pytest
+
+from te_planner.examples import random_walk_waypoints
+from te_planner.model import RobotModel, example_robot_urdf
+from te_planner.planner import Planner
+
+CASES = {
+    'talos left arm, 4-waypoint walk': ('talos_data/robots/talos_left_arm.urdf',
+                                        [f'arm_left_{i}_joint' for i in range(2, 8)], 4, 1,
+                                        1e-4),
+    'ur5, 10-waypoint walk': ('ur_description/urdf/ur5_robot.urdf', None, 10, 10, 1e-4),
+}
+
+
+@pytest.mark.parametrize('case', sorted(CASES))
+def test_each_node_is_where_the_motion_before_it_arrives(case):
+    urdf, names, k, seed, eps2 = CASES[case]
+    model = RobotModel.from_urdf_file(example_robot_urdf(urdf))
+    names = names or model.joint_names
+    w = random_walk_waypoints(model, names, k, seed)
+    r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    m = r.motion
+    if case.startswith('talos'):
+        assert 'velocity arcs' in r.diagnostics['shooting'], r.message
+    t, y = m.t, m.y
+    later = np.flatnonzero(np.diff(t) > 0) + 1          # (a junction's two nodes share t)
+    dt = 1e-10 * t[-1]
+    _, sd, u = m.state(t[later] - dt)
+    gap = np.abs(sd - y[later, 1]) - np.abs(u) * dt
+    # the junctions meet to Newton's residual (tolerance 1e-6); 6e-10 and 1.4e-9 here
+    assert np.max(gap) < 1e-7 * np.max(y[:, 1]), (np.max(gap), t[later][np.argmax(gap)])

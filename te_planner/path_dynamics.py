@@ -183,6 +183,17 @@ class PathDynamics:
         mbg = self.m[at], self.b[at], self.g[at]
         x_vel = (self.x_max_velocity()[at] if velocity_limits
                  else np.full(len(mbg[0]), np.inf))
+        return self._bisect_mvc(mbg, x_vel, iterations)
+
+    def max_velocity_at(self, s, iterations=60, velocity_limits=True):
+        """max_velocity_curve at the path parameters s (K,), from the splines there."""
+        mbg = self.evaluate(np.asarray(s, dtype=float))
+        x_vel = (self.x_max_velocity(s) if velocity_limits
+                 else np.full(len(mbg[0]), np.inf))
+        return self._bisect_mvc(mbg, x_vel, iterations)
+
+    def _bisect_mvc(self, mbg, x_vel, iterations):
+        """The largest admissible sd (K,) at the points of m, b, g = mbg, below x_vel."""
         cap = np.minimum(x_vel, 1e12)
         hi = np.minimum(1.0, cap)
         for _ in range(13):  # grow the bracket tenfold until inadmissible or capped

@@ -153,9 +153,27 @@ def from_direct(problem, motion):
 
 def _from_seed(p, guess, arcs, torque=False):
     """Multiple shooting from a seed, cut at the singular points it passes through (torque:
-    multiple.solve's)."""
-    return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
-                          singular=multiple.singular_points(p.pd, guess), torque=torque)
+    multiple.solve's); where that fails, once more cut at the touch points of the maximum
+    velocity curve it comes near too (multiple.touch_points)."""
+    singular = multiple.singular_points(p.pd, guess)
+    try:
+        return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline,
+                              p.tol, singular=singular, torque=torque)
+    except PmpFailure as exc:
+        h = float(np.max(np.diff(guess.s)))
+        near = getattr(exc, 'above', None)
+        if not near:
+            raise
+        cut = multiple.with_touch_points(p.pd, singular, multiple.touch_points(p.pd, near, h),
+                                         h)
+        if len(cut) == len(singular):
+            raise
+        try:
+            return multiple.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline,
+                                  p.tol, singular=cut, torque=torque)
+        except PmpFailure as again:
+            raise PmpFailure(f'{exc}; cut at {len(cut) - len(singular)} touch points of the '
+                             f'maximum velocity curve too: {again}') from None
 
 
 def _phases(p):

@@ -490,6 +490,7 @@ BRIDGE_NODES = 9          # nodes of the motion between them
 # singular speed (between grid points the seed may pass the dip either way)
 SINGULAR_MARGIN = 0.05
 RIDE_MARGIN = 1e-3
+TOUCH_BELOW = 1e-9        # a touch point's x below the curve's (relative), see touch_points
 
 
 def singular_points(pd, guess):
@@ -523,6 +524,63 @@ def singular_points(pd, guess):
         if h < point[0] < pd.length - h and (not kept or point[0] - kept[-1][0] > h):
             kept.append(point)
     return kept
+
+
+def touch_points(pd, near, h):
+    """
+    The points where the optimum may touch the maximum velocity curve of the torque limits,
+    within h of one of the path parameters near (where a failed solve's iterates left the
+    admissible region: PmpFailure.above), as singular_points lists them: [(s_c, x_c, u_c,
+    -1, False, False)], increasing in s_c.
+
+    On that curve, x = x_mvc(s), the torque limits leave one sdd, u_mvc(s). A motion
+    below it can reach it only where it arrives with x' = 2 u <= x_mvc' and leaves with
+    2 u >= x_mvc' while u -> u_mvc on both sides: where 2 u_mvc = x_mvc', at a point
+    where u_mvc - x_mvc' / 2 changes sign from + to - (the tangent points of the
+    time-optimal switching structure; also a convex corner of the curve). Near the time
+    optimum the optimum touches it there (its costate lam2 jumps there by eta 2 sd,
+    eta >= 0, as at a velocity boundary's entry), and shooting past such a point does not
+    keep its iterates below the curve: the path is cut there like at a singular point,
+    the pieces ending and starting at the point itself. Listed where the velocity limits
+    allow x_c and the point is more than h from the ends of the path.
+    """
+    x = pd.max_velocity_curve(velocity_limits=False) ** 2
+    lo, hi = pd.u_bounds(pd.m, pd.b, pd.g, x)
+    with np.errstate(invalid='ignore'):
+        f = 0.5 * (lo + hi) - 0.5 * np.gradient(x, pd.s)
+    near = np.asarray(near, dtype=float)
+    found = []
+    for k in np.flatnonzero((f[:-1] > 0) & (f[1:] <= 0)):
+        a, b = pd.s[k], pd.s[k + 1]
+        if not (h < a and b < pd.length - h and np.any(np.abs(near - a) <= h + b - a)):
+            continue
+        ds = 1e-6 * (b - a)
+
+        def slope_gap(s):
+            x3 = pd.max_velocity_at(np.array([s - ds, s, s + ds]), velocity_limits=False) ** 2
+            lo, hi = pd.u_bounds(*pd.evaluate(np.array([s])), x3[1:2])
+            return 0.5 * (lo[0] + hi[0]) - (x3[2] - x3[0]) / (4.0 * ds)
+        if slope_gap(a + ds) > 0 >= slope_gap(b - ds):
+            s_c = brentq(slope_gap, a + ds, b - ds, xtol=1e-14 * pd.length)
+        else:       # the grid's differences and the splines' disagree: between them
+            s_c = a + (b - a) * f[k] / (f[k] - f[k + 1])
+        # a hair below the curve, where the compiled bounds (the same splines, other
+        # rounding) leave an sdd too
+        x_c = (1.0 - TOUCH_BELOW) * float(
+            pd.max_velocity_at(np.array([s_c]), velocity_limits=False)[0] ** 2)
+        if x_c > float(pd.x_max_velocity(np.array([s_c]))[0]):
+            continue                    # a velocity limit binds first
+        lo, hi = pd.u_bounds(*pd.evaluate(np.array([s_c])), np.array([x_c]))
+        found.append((s_c, x_c, 0.5 * float(lo[0] + hi[0]), -1, False, False))
+    return found
+
+
+def with_touch_points(pd, singular, touches, h):
+    """singular_points and touch_points merged in order, a touch point more than h from
+    every zero-inertia point (whose dip of the curve is the singular point's)."""
+    zero = [p[0] for p in zero_inertia_points(pd)] + [p[0] for p in singular]
+    far = [t for t in touches if all(abs(t[0] - z) > h for z in zero)]
+    return sorted(list(singular) + far)
 
 
 def zero_inertia_points(pd):
@@ -1018,11 +1076,27 @@ def _newton(prob, Z, zscale, rscale, tol, J=None, max_iter=25, keep_junctions=Fa
         if step is None:
             if merit < stall:
                 return prob, Z, zscale, rscale, J, out, merit
-            raise PmpFailure(f'Newton found no descent at iteration {it} (junction residual '
-                             f'{merit:.2e})')
+            raise _failure(prob, Z, f'Newton found no descent at iteration {it} (junction '
+                           f'residual {merit:.2e})')
         Z, R, out = step
-    raise PmpFailure(f'no convergence in {jacobians} Newton iterations (the last {since} '
-                     'without halving the junction residual)')
+    raise _failure(prob, Z, f'no convergence in {jacobians} Newton iterations (the last '
+                   f'{since} without halving the junction residual)')
+
+
+def _above_curve(prob, strict):
+    """The path parameters where the strict shots (rows as _Problem.shoot's) left the
+    admissible region (above the maximum velocity curve; the last one is backward)."""
+    s = strict[:, 1].copy()
+    s[-1] = prob.pd.length - s[-1]
+    return list(s[strict[:, 0] == K.ABOVE_MVC])
+
+
+def _failure(prob, Z, reason):
+    """PmpFailure(reason) with above: where the strict shots of Z leave the admissible
+    region (_above_curve)."""
+    exc = PmpFailure(reason)
+    exc.above = _above_curve(prob, prob.shoot(prob.arrays(Z), soft=False))
+    return exc
 
 
 class _Remove(tuple):
@@ -1074,9 +1148,11 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     quarter of the steps, then on all (step T / n_steps, T the seed's duration; shorter
     where the kernel's error control asks). Returns a PmpSolution; raises PmpFailure.
 
-    singular: singular points the optimum may pass through (singular_points): the path is
-    cut there into pieces solved one by one, each from and to its ends' states. Where the
-    pieces show that the optimum passes below a point, it is solved again without that cut.
+    singular: singular points the optimum may pass through (singular_points), and touch
+    points of the maximum velocity curve (touch_points, joint -1): the path is cut there
+    into pieces solved one by one, each from and to its ends' states. Where the pieces show
+    that the optimum passes below a point, it is solved again without that cut (not
+    without the last touch point: PmpFailure, the caller has solved it without them).
 
     torque: the segments of fixed junctions inside the seed's torque-limit arcs
     (torque_runs) are forced onto that torque bound: the state there does not depend on
@@ -1106,8 +1182,17 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
             return _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
                               singular, runs)
         except _NotThrough as exc:
+            touch = singular[exc.index][3] < 0
             del singular[exc.index]
+            if touch and not any(p[3] < 0 for p in singular):
+                # the caller has solved it without the touch points (ladder._from_seed)
+                raise PmpFailure('the optimum passes below the maximum velocity curve where '
+                                 'it was cut at its touch points') from None
         except _AtPoint as exc:
+            if singular[exc.index][3] < 0:      # a touch point (touch_points)
+                raise PmpFailure(f'the piece {"from" if exc.after else "to"} the touch of '
+                                 'the maximum velocity curve at s = '
+                                 f'{singular[exc.index][0]:.4g}: {exc}') from None
             # a ride of the limit shorter than the seed's interval next to the point: the
             # piece from (or to) the point itself was a shot through it, which cannot be
             # steered; solved again with the limit ridden on that side too
@@ -1176,7 +1261,8 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
             # pieces' ends on the slope are two more constraints, and the jump their sum
             # (the built-in arm's 60-waypoint walk, seed 1, at eps = 0.1 was planned through
             # such a cut 1.1e-3 above the optimum, which passes below the point)
-            if left_arc not in (K.UPPER, K.LOWER) and pparts[0][4][0] not in (K.UPPER, K.LOWER):
+            if (singular[k - 1][3] >= 0 and left_arc not in (K.UPPER, K.LOWER)
+                    and pparts[0][4][0] not in (K.UPPER, K.LOWER)):
                 raise _NotThrough(k - 1)
             if start[0] > sides[k - 1][0]:
                 parts.append(_bridge(pd, eps2, singular[k - 1], sides[k - 1][0], start[0]))
@@ -1189,7 +1275,7 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
             lam1 = float(Z[0])
     sol = PmpSolution(motion=shot_motion(pd, eps2, *join(parts)), lam1=lam1,
                       lam2=prob.lam2_0, residual=merit, max_abs_H=hmax, shots=shots,
-                      method=_method(M, n_arcs, len(singular)))
+                      method=_method(M, n_arcs, singular))
     sol.restart = None if singular else warm
     return sol
 
@@ -1474,18 +1560,23 @@ def _entries(prob):
     return sum(1 for _, kind, _ in prob.nodes if kind == ENTRY)
 
 
-def _method(segments, arcs, singular=0):
+def _method(segments, arcs, singular=()):
+    """The strategy's name, with its segments, velocity arcs, singular points and touch
+    points (of singular: those with joint -1, touch_points)."""
+    touches = sum(1 for p in singular if p[3] < 0)
+    points = len(singular) - touches
     return (f'multiple shooting ({segments} segments' + (f', {arcs} velocity arcs' if arcs else '')
-            + (f', {singular} singular points' if singular else '') + ')')
+            + (f', {points} singular points' if points else '')
+            + (f', {touches} touches of the maximum velocity curve' if touches else '') + ')')
 
 
 class _Inadmissible(PmpFailure):
     """The converged motion leaves the admissible region in the given segments."""
 
-    def __init__(self, segments):
+    def __init__(self, segments, above):
         super().__init__('the converged motion leaves the admissible region (above the '
                          'maximum velocity curve, or a velocity arc beyond a torque limit)')
-        self.segments = segments
+        self.segments, self.above = segments, above
 
 
 def _strict_parts(prob, Z, out, u_scale):
@@ -1496,7 +1587,7 @@ def _strict_parts(prob, Z, out, u_scale):
     strict = prob.shoot(prob.arrays(Z), soft=False)
     bad = ~prob.reached(strict) | ~np.all(np.isclose(strict, out, rtol=1e-7, atol=0), axis=1)
     if np.any(bad):
-        raise _Inadmissible(np.flatnonzero(bad))
+        raise _Inadmissible(np.flatnonzero(bad), _above_curve(prob, strict))
     pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
     # a forced segment with a negative multiplier first (it is solved again unforced),

@@ -16,7 +16,7 @@ import pytest
 
 from te_planner.examples import random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
-from te_planner.planner import Planner
+from te_planner.planner import Planner, PlannerSettings
 
 CASES = {
     'talos left arm, 4-waypoint walk': ('talos_data/robots/talos_left_arm.urdf',
@@ -42,5 +42,9 @@ def test_each_node_is_where_the_motion_before_it_arrives(case):
     dt = 1e-10 * t[-1]
     _, sd, u = m.state(t[later] - dt)
     gap = np.abs(sd - y[later, 1]) - np.abs(u) * dt
-    # the junctions meet to Newton's residual (tolerance 1e-6); 6e-10 and 1.4e-9 here
-    assert np.max(gap) < 1e-7 * np.max(y[:, 1]), (np.max(gap), t[later][np.argmax(gap)])
+    # junctions meet to Newton's residual, relative to the speed there (6e-10 and 1.4e-9
+    # of the largest speed here; on 152 plans of 7 other arms up to 1.1e-6, at a piece's
+    # end at a singular point, where the motion integrated forwards towards the point
+    # departs from the segment shot backwards from it)
+    tol = PlannerSettings().tolerance
+    assert np.max(gap) < tol * np.max(y[:, 1]), (np.max(gap), t[later][np.argmax(gap)])

@@ -54,7 +54,7 @@ class DirectFailure(RuntimeError):
     """The conic solver did not return an optimal solution."""
 
 
-def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
+def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_deadline=None):
     """
     Time-energy optimal motion on the grid of ``pd`` (eps >= 0; 0 is time-optimal).
 
@@ -71,7 +71,9 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
     the limits are added there (the CHECK_ADDED worst points of that interval and its
     two neighbours) and the problem solved again, at most CHECK_ROUNDS times
     (motion.check_rounds: how many were needed; motion.limit_excess: the largest excess
-    left). If a check round fails or runs out of time, the motion before it is returned.
+    left). If a check round fails or runs out of time, the motion before it is returned;
+    check_deadline (default deadline): the time.monotonic() value by which the check
+    rounds must end (the caller's time for what follows the answer, its sampling).
     """
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
@@ -84,7 +86,8 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False):
             return GridMotion(pd.s[nodes], np.concatenate([[0.0], np.maximum(z[:nx], 0.0),
                                                            [0.0]]))
         try:
-            z, status = _solve(P, q, A, b, cones, deadline, lambda z: float(
+            z, status = _solve(P, q, A, b, cones, deadline if rounds == 0 or check_deadline
+                               is None else check_deadline, lambda z: float(
                 np.max(grid_motion(z).limit_excess(pd, AT_NODES))))
         except DirectFailure:
             if motion is None:

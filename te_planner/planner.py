@@ -68,6 +68,12 @@ SPLINE_NOTE = 1e-5
 # took 9.6 of its 10 s)
 DIRECT_RESERVE = 40.0
 DIRECT_RESERVE_SHARE = 0.7
+# the direct answer's check rounds (direct.solve_direct, exact_limits) end this share of
+# planning_timeout before the deadline, which leaves that for the sampling: on 7 arms of
+# example-robot-data (40-waypoint walks) the rounds took direct to 61-77x its TOPP-RA
+# baseline, past the reserve above, and two Baxter requests ran out of time after sampling
+# (10.06 s of 10) where direct alone answers in 3.8 s; the sampling took up to 0.75 s
+SAMPLING_RESERVE_SHARE = 0.1
 
 
 class PlanningError(ValueError):
@@ -907,9 +913,11 @@ class Planner:
 
     @staticmethod
     def _direct(pd, eps, deadline, settings):
-        """The direct answer (limits kept between the grid points)."""
+        """The direct answer (limits kept between the grid points, checked in rounds while
+        SAMPLING_RESERVE_SHARE of the budget is left)."""
+        rounds = _earlier(deadline, SAMPLING_RESERVE_SHARE * settings.planning_timeout)
         try:
-            motion = solve_direct(pd, eps, deadline, exact_limits=True)
+            motion = solve_direct(pd, eps, deadline, exact_limits=True, check_deadline=rounds)
         except DirectFailure as exc:
             if deadline is not None and time.monotonic() >= deadline:
                 raise PlanningError(_out_of_time(deadline, settings,

@@ -242,6 +242,28 @@ def test_a_failing_shooting_leaves_time_for_the_direct_answer(arm):
     assert r.cost == pytest.approx(alone.cost, rel=1e-12)
 
 
+def test_the_direct_answers_check_rounds_leave_time_for_the_sampling(arm, monkeypatch):
+    """
+    The direct answer's check rounds (limits between the grid points) end
+    SAMPLING_RESERVE_SHARE of the budget before the deadline: on the Baxter's and TIAGo's
+    40-waypoint walks the rounds took direct to 61-77x its TOPP-RA baseline, and two pmp
+    requests whose shooting failed ran out of time after sampling (10.06 s of 10) where
+    direct alone answers in 3.8 s. Here the built-in arm's 30-waypoint walk, whose direct
+    answer needs one check round: with all the budget kept for the sampling that round is
+    not run, and the answer is the motion before it, with its excess in the message.
+    """
+    import te_planner.planner as planner
+    w = np.cumsum(np.random.default_rng(0).uniform(-1, 1, (30, 2)) * 0.05, axis=0)
+    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct')
+    assert r.success and r.diagnostics['direct_check_rounds'] == 1, r.message
+    monkeypatch.setattr(planner, 'SAMPLING_RESERVE_SHARE', 1.0)
+    cut = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct')
+    assert cut.success and cut.diagnostics['direct_check_rounds'] == 0, cut.message
+    assert cut.diagnostics['direct_limit_excess'] > 0, cut.diagnostics
+    assert 'after its last check round' in cut.message, cut.message
+    assert cut.cost < r.cost          # the round added limits: its optimum is the higher
+
+
 def test_a_sharp_turn_walk_is_shot_from_the_whole_grid_solution(arm, monkeypatch):
     """
     The 200-waypoint walk of 0.02 rad steps at eps^2 = 0.005 with every rung of the ladder

@@ -73,7 +73,9 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
     (motion.check_rounds: how many were needed; motion.limit_excess: the largest excess
     left). If a check round fails or runs out of time, the motion before it is returned;
     check_deadline (default deadline): the time.monotonic() value by which the check
-    rounds must end (the caller's time for what follows the answer, its sampling).
+    rounds must end (the caller's time for what follows the answer, its sampling). Where
+    the last round still leaves a limit passed by more than LIMIT_TOLERANCE, the motion
+    is slowed until it keeps them at the check points (_slowed; motion.slowed).
     """
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
@@ -101,7 +103,42 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
         if on.size == 0:
             break
         extra = (np.concatenate([extra[0], on]), np.concatenate([extra[1], theta]))
+    if exact_limits and motion.limit_excess > LIMIT_TOLERANCE:
+        motion = _slowed(pd, motion)
     return motion
+
+
+def _slowed(pd, motion):
+    """
+    ``motion`` slowed uniformly by the least that keeps its limits at the check points
+    (CHECK_POINTS of every interval): x = sd^2 times c < 1 makes every torque c (tau - g)
+    + g, which a limit passed by tau brings back onto it (where gravity g alone is inside
+    it), and every speed sqrt(c) times its own. The same path, about (1 - c) / 2 slower.
+    Its solver_status and check_rounds are the motion's, slowed = c, and limit_excess
+    that at the check points after it (the motion itself where gravity alone passes a
+    limit there: slowed = 1).
+    """
+    N, P = len(motion.a), len(CHECK_POINTS)
+    k = np.repeat(np.arange(N), P)
+    th = np.tile(CHECK_POINTS, N)
+    s = motion.s[k] + th * np.diff(motion.s)[k]
+    x = (1.0 - th) * motion.x[k] + th * motion.x[k + 1]
+    m, b, g = pd.evaluate(s)
+    d = m * motion.a[k][:, None] + b * x[:, None]          # tau - g
+    hi, lo = pd.tau_hi - g, pd.tau_lo - g
+    with np.errstate(divide='ignore', invalid='ignore'):
+        c = np.where(d > hi, hi / d, np.where(d < lo, lo / d, 1.0))
+        c_v = np.where(x > pd.x_max_velocity(s), pd.x_max_velocity(s) / x, 1.0)
+    c = min(float(np.min(c)), float(np.min(c_v)), 1.0)
+    slowed = motion
+    if 0.0 < c < 1.0 and np.all(hi > 0.0) and np.all(lo < 0.0):
+        slowed = GridMotion(motion.s, c * motion.x)
+        slowed.limit_excess = float(max(np.max(slowed.limit_excess(pd, CHECK_POINTS)), 0.0))
+    else:
+        c = 1.0
+    slowed.solver_status, slowed.check_rounds = motion.solver_status, motion.check_rounds
+    slowed.slowed = c
+    return slowed
 
 
 # exact_limits: the velocity limits hold at EIGHTHS of every interval from the start; the

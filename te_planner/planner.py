@@ -184,14 +184,19 @@ def _direct_diagnostics(diag, motion, notes):
     message too where the solver's inaccurate answer passes one at its grid points, or
     its last check round left one passed inside an interval, by more than
     LIMIT_TOLERANCE)."""
+    slowed = getattr(motion, 'slowed', 1.0)
     diag.update(direct_solver_status=motion.solver_status,
                 direct_check_rounds=motion.check_rounds,
-                direct_limit_excess=motion.limit_excess)
+                direct_limit_excess=motion.limit_excess, direct_slowed=slowed)
     left = _limits_left(motion)
     if 'passes a limit' in motion.solver_status:
         notes.append(f'conic solver status {motion.solver_status}')
     elif left:
         notes.append('limits kept inside the grid intervals' + left)
+    if slowed < 1.0:
+        notes.append(f'slowed by {100 * (1 / slowed ** 0.5 - 1):.2g} % to keep its limits '
+                     f'inside the grid intervals after {motion.check_rounds} check rounds '
+                     '(raise grid_points for less)')
 
 
 def _limits_left(motion):

@@ -748,20 +748,32 @@ def test_a_toppra_answer_keeps_the_speed_at_its_check_points():
 def test_limits_left_passed_by_the_last_check_round_are_in_the_message(panda, method,
                                                                        monkeypatch):
     """
-    Where the last check round of a TOPP-RA or direct answer leaves a limit passed inside
-    a grid interval by more than the checks' tolerance, the message says by how much
-    (rather than that the limits are kept): no check round after the first here.
+    Where the last check round of a TOPP-RA answer leaves a limit passed inside a grid
+    interval by more than the checks' tolerance, the message says by how much (rather
+    than that the limits are kept); a direct answer is then slowed until it keeps them at
+    the check points (direct._slowed), and the message says by how much: no check round
+    after the first here.
     """
     from te_planner import baseline, direct
+    from te_planner.sampling import sample_trajectory
     monkeypatch.setattr(baseline if method == 'toppra' else direct, 'CHECK_ROUNDS', 0)
     names = panda.joint_names[:7]
     w = random_walk_waypoints(panda, names, 20, 20)
     r = Planner(panda).plan(names, w, 0.0 if method == 'toppra' else 1e-5 ** 0.5, method)
     assert r.success and r.method == method, r.message
     left = r.diagnostics[f'{method}_limit_excess']
-    assert left > 1e-4 and f'to within {left:.2g} (relative) after its last check round' \
-        in r.message, (left, r.message)
-    assert 'limits kept inside the grid intervals' in r.message
+    if method == 'toppra':
+        assert left > 1e-4 and f'to within {left:.2g} (relative) after its last check ' \
+            'round' in r.message, (left, r.message)
+        assert 'limits kept inside the grid intervals' in r.message
+    else:
+        assert left <= 1e-4 and r.diagnostics['direct_slowed'] < 1.0, r.diagnostics
+        assert 'slowed by' in r.message and 'to within' not in r.message, r.message
+        sub = panda.subset(names)
+        tr = sample_trajectory(sub, r.path, r.motion, 2e-4)
+        excess = max(np.max(np.abs(tr.tau) / sub.torque_limits),
+                     np.max(np.abs(tr.qd) / sub.velocity_limits)) - 1.0
+        assert excess < 1e-4, excess
     monkeypatch.undo()
     r = Planner(panda).plan(names, w, 0.0 if method == 'toppra' else 1e-5 ** 0.5, method)
     assert r.diagnostics[f'{method}_limit_excess'] <= 1e-4 and 'to within' not in r.message

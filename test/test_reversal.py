@@ -248,20 +248,32 @@ def test_the_direct_answers_check_rounds_leave_time_for_the_sampling(arm, monkey
     SAMPLING_RESERVE_SHARE of the budget before the deadline: on the Baxter's and TIAGo's
     40-waypoint walks the rounds took direct to 61-77x its TOPP-RA baseline, and two pmp
     requests whose shooting failed ran out of time after sampling (10.06 s of 10) where
-    direct alone answers in 3.8 s. Here the built-in arm's 30-waypoint walk, whose direct
-    answer needs one check round: with all the budget kept for the sampling that round is
-    not run, and the answer is the motion before it, with its excess in the message.
+    direct alone answers in 3.8 s. Where the rounds stop with a limit still passed (here:
+    none run), the motion is slowed until it keeps them (direct._slowed). The built-in
+    arm's 30-waypoint walk, whose direct answer needs one check round: with all the
+    budget kept for the sampling that round is not run, and the answer is the motion
+    before it, slowed by 1.7 % (it passed a torque limit by 3.4 % at a check point
+    between grid points, 1.5 % at the 1 ms samples), within the limits at every sample.
     """
     import te_planner.planner as planner
     w = np.cumsum(np.random.default_rng(0).uniform(-1, 1, (30, 2)) * 0.05, axis=0)
-    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct')
+    settings = PlannerSettings(sample_period=0.001)
+    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct', settings)
     assert r.success and r.diagnostics['direct_check_rounds'] == 1, r.message
+    assert r.diagnostics['direct_slowed'] == 1.0, r.message
     monkeypatch.setattr(planner, 'SAMPLING_RESERVE_SHARE', 1.0)
-    cut = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct')
-    assert cut.success and cut.diagnostics['direct_check_rounds'] == 0, cut.message
-    assert cut.diagnostics['direct_limit_excess'] > 0, cut.diagnostics
-    assert 'after its last check round' in cut.message, cut.message
-    assert cut.cost < r.cost          # the round added limits: its optimum is the higher
+    cut = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct', settings)
+    d = cut.diagnostics
+    assert cut.success and d['direct_check_rounds'] == 0, cut.message
+    assert d['direct_slowed'] < 1.0 and 'slowed by' in cut.message, cut.message
+    for res in (r, cut):
+        tr = res.trajectory
+        assert np.max(np.abs(tr.qd) / arm.velocity_limits) < 1 + 1e-4, res.message
+        assert np.max(np.abs(tr.tau) / arm.torque_limits) < 1 + 1e-4, res.message
+    # the same path, slower than the checked answer (and about as costly: at eps = 0.1
+    # the slower motion spends less energy)
+    assert cut.motion_time > r.motion_time
+    assert cut.cost == pytest.approx(r.cost, rel=1e-3)
 
 
 def test_a_sharp_turn_walk_is_shot_from_the_whole_grid_solution(arm, monkeypatch):

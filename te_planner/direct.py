@@ -118,11 +118,7 @@ def _slowed(pd, motion):
     that at the check points after it (the motion itself where gravity alone passes a
     limit there: slowed = 1).
     """
-    N, P = len(motion.a), len(CHECK_POINTS)
-    k = np.repeat(np.arange(N), P)
-    th = np.tile(CHECK_POINTS, N)
-    s = motion.s[k] + th * np.diff(motion.s)[k]
-    x = (1.0 - th) * motion.x[k] + th * motion.x[k + 1]
+    k, s, x = motion.inside(CHECK_POINTS)
     m, b, g = pd.evaluate(s)
     d = m * motion.a[k][:, None] + b * x[:, None]          # tau - g
     hi, lo = pd.tau_hi - g, pd.tau_lo - g

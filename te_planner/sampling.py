@@ -74,15 +74,20 @@ class GridMotion:
         Inside interval k, x = sd^2 is linear in s and sdd constant; the torque is from the
         path-dynamics splines of pd (on a grid holding this one's).
         """
-        N, P = len(self.a), len(theta)
-        k = np.repeat(np.arange(N), P)
-        th = np.tile(theta, N)
-        s = self.s[k] + th * np.diff(self.s)[k]
-        x = (1.0 - th) * self.x[k] + th * self.x[k + 1]
+        k, s, x = self.inside(theta)
         m, b, g = pd.evaluate(s)
         tau = m * self.a[k][:, None] + b * x[:, None] + g
         over = np.max(np.maximum(tau / pd.tau_hi, tau / pd.tau_lo), axis=1)
-        return (np.maximum(over, x / pd.x_max_velocity(s)) - 1.0).reshape(N, P)
+        return (np.maximum(over, x / pd.x_max_velocity(s)) - 1.0).reshape(len(self.a), -1)
+
+    def inside(self, theta):
+        """(k, s, x) at the fractions theta (P,) of every interval, interval by interval
+        (N P,): the interval, the path parameter and x = sd^2 (linear in s there)."""
+        N = len(self.a)
+        k = np.repeat(np.arange(N), len(theta))
+        th = np.tile(theta, N)
+        return (k, self.s[k] + th * np.diff(self.s)[k],
+                (1.0 - th) * self.x[k] + th * self.x[k + 1])
 
     def energy(self, pd):
         """Integral of tau^T tau dt [N^2 m^2 s] with tau from the path-dynamics splines."""

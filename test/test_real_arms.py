@@ -851,9 +851,11 @@ def test_a_waypoint_on_a_position_limit_is_planned(panda, ur5):
 def test_an_inaccurate_conic_solution_that_passes_a_limit_says_so(ur5):
     """
     The UR5 with torque limits just above gravity (a sweep's case): Clarabel ends
-    AlmostSolved, and the direct answer passes the shoulder's torque limit by 0.87 % at
+    AlmostSolved, and the direct answer passed the shoulder's torque limit by 0.87 % at
     its last grid point. The status and the message say that the solver's answer passes a
-    limit (not that the grid is too coarse); pmp plans the same request within the limits.
+    limit (not that the grid is too coarse); the answer is now slowed until it keeps the
+    limits (by 1.5 %, direct._slowed), and says so; pmp plans the same request within the
+    limits, below direct's cost.
     """
     tl = [3.0, 52.515030443490055, 16.893326563423695, 0.56, 0.56, 0.56]
     model = RobotModel.from_urdf_file(
@@ -864,9 +866,11 @@ def test_an_inaccurate_conic_solution_that_passes_a_limit_says_so(ur5):
     assert r.success and r.method == 'direct', r.message
     over = np.max(np.abs(r.trajectory.tau) / tl) - 1
     status = r.diagnostics['direct_solver_status']
-    assert over > 1e-3 and "the solver's answer passes a limit at its grid points" in status
+    assert "the solver's answer passes a limit at its grid points" in status, status
     assert f'conic solver status {status}' in r.message
-    assert "the conic solver's answer was inaccurate" in r.message, r.message
+    assert over < 1e-6 and r.diagnostics['direct_slowed'] < 1, (over, r.message)
+    assert 'slowed by' in r.message, r.message
     p = Planner(model).plan(ur5.joint_names, w, 0.2, 'pmp')
     assert p.success and p.method == 'pmp', p.message
     assert np.max(np.abs(p.trajectory.tau) / tl) < 1 + 1e-6
+    assert p.cost < r.cost

@@ -32,7 +32,9 @@ def test_each_node_is_where_the_motion_before_it_arrives(case):
     model = RobotModel.from_urdf_file(example_robot_urdf(urdf))
     names = names or model.joint_names
     w = random_walk_waypoints(model, names, k, seed)
-    r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp')
+    # a budget of 60 s: the TALOS walk's shooting takes 5-7 s of the default 10, whose
+    # share for it (less 40 times the TOPP-RA baseline's solve time) depends on the machine
+    r = Planner(model).plan(names, w, eps2 ** 0.5, 'pmp', PlannerSettings(planning_timeout=60))
     assert r.success and r.method == 'pmp', r.message
     m = r.motion
     if case.startswith('talos'):

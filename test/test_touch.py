@@ -16,7 +16,7 @@ from te_planner.examples import random_walk_waypoints
 from te_planner.grid_ipm import solve_on_nodes
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
-from te_planner.planner import Planner
+from te_planner.planner import Planner, PlannerSettings
 from te_planner.pmp import multiple
 
 from conftest import direct_converged
@@ -64,8 +64,9 @@ def test_the_optimum_touches_the_curve_at_its_tangent_point(arm, walk):
 
 
 def test_a_walk_that_touches_the_curve_is_planned_by_pmp(arm, walk):
-    """The same walk by pmp, cut at the touch point, at the converged direct optimum."""
-    r = Planner(arm).plan(arm.joint_names, walk, EPS, 'pmp')
+    """The same walk by pmp, cut at the touch point, at the converged direct optimum (a
+    budget of 60 s: the shooting's share of the default one depends on the machine)."""
+    r = Planner(arm).plan(arm.joint_names, walk, EPS, 'pmp', PlannerSettings(planning_timeout=60))
     assert r.success and r.method == 'pmp', r.message
     assert '1 touches of the maximum velocity curve' in r.diagnostics['shooting'], r.message
     # the shot's pieces meet at the point, at its speed
@@ -86,5 +87,5 @@ def test_a_walk_that_touches_the_curve_is_planned_by_pmp(arm, walk):
 def test_without_the_cut_the_walk_is_direct(arm, walk, monkeypatch):
     """What the cut changes: without touch points every rung fails."""
     monkeypatch.setattr(multiple, 'touch_points', lambda pd, near, h: [])
-    r = Planner(arm).plan(arm.joint_names, walk, EPS, 'pmp')
+    r = Planner(arm).plan(arm.joint_names, walk, EPS, 'pmp', PlannerSettings(planning_timeout=60))
     assert r.success and r.method == 'direct', r.message

@@ -80,6 +80,7 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
     extra = (np.zeros(0, dtype=int), np.zeros(0)) if exact_limits else None
+    check_deadline = deadline if check_deadline is None else check_deadline
     motion = None
     for rounds in range(CHECK_ROUNDS + 1 if exact_limits else 1):
         P, q, A, b, cones, nx = _socp(pd, eps2, nodes, extra)
@@ -88,9 +89,9 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
             return GridMotion(pd.s[nodes], np.concatenate([[0.0], np.maximum(z[:nx], 0.0),
                                                            [0.0]]))
         try:
-            z, status = _solve(P, q, A, b, cones, deadline if rounds == 0 or check_deadline
-                               is None else check_deadline, lambda z: float(
-                np.max(grid_motion(z).limit_excess(pd, AT_NODES))))
+            z, status = _solve(P, q, A, b, cones, deadline if rounds == 0 else check_deadline,
+                               lambda z: float(np.max(grid_motion(z).limit_excess(pd,
+                                                                                  AT_NODES))))
         except DirectFailure:
             if motion is None:
                 raise
@@ -121,18 +122,17 @@ def _slowed(pd, motion):
     k, s, x = motion.inside(CHECK_POINTS)
     m, b, g = pd.evaluate(s)
     d = m * motion.a[k][:, None] + b * x[:, None]          # tau - g
-    hi, lo = pd.tau_hi - g, pd.tau_lo - g
+    hi, lo, xv = pd.tau_hi - g, pd.tau_lo - g, pd.x_max_velocity(s)
     with np.errstate(divide='ignore', invalid='ignore'):
         c = np.where(d > hi, hi / d, np.where(d < lo, lo / d, 1.0))
-        c_v = np.where(x > pd.x_max_velocity(s), pd.x_max_velocity(s) / x, 1.0)
+        c_v = np.where(x > xv, xv / x, 1.0)
     c = min(float(np.min(c)), float(np.min(c_v)), 1.0)
-    slowed = motion
-    if 0.0 < c < 1.0 and np.all(hi > 0.0) and np.all(lo < 0.0):
-        slowed = GridMotion(motion.s, c * motion.x)
-        slowed.limit_excess = float(max(np.max(slowed.limit_excess(pd, CHECK_POINTS)), 0.0))
-    else:
-        c = 1.0
+    if not (0.0 < c < 1.0 and np.all(hi > 0.0) and np.all(lo < 0.0)):
+        motion.slowed = 1.0
+        return motion
+    slowed = GridMotion(motion.s, c * motion.x)
     slowed.solver_status, slowed.check_rounds = motion.solver_status, motion.check_rounds
+    slowed.limit_excess = float(max(np.max(slowed.limit_excess(pd, CHECK_POINTS)), 0.0))
     slowed.slowed = c
     return slowed
 

@@ -72,8 +72,9 @@ DIRECT_RESERVE_SHARE = 0.7
 # planning_timeout before the deadline, which leaves that for the sampling: on 7 arms of
 # example-robot-data the rounds took direct (and its sampling) up to 77x its TOPP-RA
 # baseline (61-77x on the Baxter's and TIAGo's 40-waypoint walks at eps^2 = 1e-5;
-# median 33x over 48 plans), past the reserve above, and two Baxter requests ran out of time after sampling
-# (10.06 s of 10) where direct alone answers in 3.8 s; the sampling took up to 0.75 s
+# median 33x over 48 plans), past the reserve above, and two Baxter requests ran out of
+# time after sampling (10.06 s of 10) where direct alone answers in 3.8 s; the sampling
+# took up to 0.75 s
 SAMPLING_RESERVE_SHARE = 0.1
 
 

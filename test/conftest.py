@@ -5,6 +5,10 @@ import os
 # every plan in the tests (in-process, and in the nodes they start) fails loudly, as an
 # internal error, if its published samples fail their check (te_planner.sampling)
 os.environ['TE_PLANNER_STRICT_CHECKS'] = '1'
+# the run's base ROS domain, set before pytest-xdist starts its workers, which inherit it
+# (test/ros_helpers.isolate_ros: 4 domains from it for every worker)
+if 'PYTEST_XDIST_WORKER' not in os.environ:
+    os.environ.setdefault('TE_PLANNER_TEST_DOMAIN', str(10 + os.getpid() % 51))
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -14,8 +14,11 @@ def isolate_ros(offset=0):
     module's node of the same name.
     """
     if 'TE_PLANNER_TEST_DOMAIN' not in os.environ:
-        os.environ['TE_PLANNER_TEST_DOMAIN'] = str(random.Random(os.getpid()).randint(30, 90))
-    os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['TE_PLANNER_TEST_DOMAIN']) + offset)
+        os.environ['TE_PLANNER_TEST_DOMAIN'] = str(random.Random(os.getpid()).randint(10, 60))
+    # pytest-xdist's workers (gw0, gw1, ...) inherit the run's base and take 4 domains each
+    worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:])
+    domain = int(os.environ['TE_PLANNER_TEST_DOMAIN']) + 4 * worker + offset
+    os.environ['ROS_DOMAIN_ID'] = str(domain % 100)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.pop('ROS_STATIC_PEERS', None)
     os.environ.pop('ROS_LOCALHOST_ONLY', None)

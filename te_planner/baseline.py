@@ -18,7 +18,7 @@ import toppra
 from toppra.constraint import DiscretizationType, LinearConstraint
 from toppra.interpolator import AbstractGeometricPath
 
-from .sampling import EIGHTHS, LIMIT_TOLERANCE, GridMotion
+from .sampling import CHECK_POINTS, EIGHTHS, LIMIT_TOLERANCE, GridMotion
 
 logging.getLogger('toppra').setLevel(logging.ERROR)
 
@@ -136,7 +136,6 @@ def _speed_scale(pd):
 # the motion's torques and speeds are checked at CHECK_POINTS of every interval; where one
 # is beyond a limit by more than LIMIT_TOLERANCE (relative) TOPP-RA runs with the interior
 # points, then with the worst point of every interval added, CHECK_ROUNDS times at most
-CHECK_POINTS = np.arange(1, 32) / 32.0
 CHECK_ROUNDS = 2
 
 
@@ -149,10 +148,12 @@ def solve_time_optimal(path, pd, exact_limits=False, at_nodes=None):
     interval; where it is beyond a limit by more than LIMIT_TOLERANCE, TOPP-RA runs again
     with the interior points of _PathDynamicsConstraint and the worst point of every
     interval, and again with the worst points of the last run added while an excess is left
-    (CHECK_ROUNDS times at most;
-    motion.check_rounds: the runs after the first, motion.limit_excess: the largest excess
-    left). Else the limits at the grid points only (the baseline of every plan: its time
-    and its motion as a guess). Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA
+    (CHECK_ROUNDS times at most; motion.check_rounds: the runs after the first,
+    motion.limit_excess: the largest excess left). Where the last run leaves one beyond
+    LIMIT_TOLERANCE, the motion is slowed uniformly until it keeps the limits at the check
+    points (GridMotion.slowed_to_limits; motion.slowed, the factor of its sd^2, 1 where
+    not slowed). Else the limits at the grid points only (the baseline of every plan: its
+    time and its motion as a guess). Returns a :class:`GridMotion` on pd.s, or None if TOPP-RA
     finds the path not controllable (no admissible motion).
     """
     extra, scales = None, [1.0, None]       # None: _speed_scale(pd), where 1 fails
@@ -183,5 +184,9 @@ def solve_time_optimal(path, pd, exact_limits=False, at_nodes=None):
         extra = (extra or []) + [CHECK_POINTS[np.argmax(over, axis=1)]]
     if motion is at_nodes:          # kept as it is: the baseline's own object stays clean
         motion = GridMotion(motion.s, motion.x)
-    motion.check_rounds, motion.limit_excess = rounds, excess
+    motion.limit_excess, motion.slowed = excess, 1.0
+    if excess > LIMIT_TOLERANCE:
+        motion, c = motion.slowed_to_limits(pd)
+        motion.slowed = c
+    motion.check_rounds = rounds
     return motion

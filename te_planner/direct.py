@@ -31,7 +31,7 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from .sampling import EIGHTHS, LIMIT_TOLERANCE, GridMotion
+from .sampling import CHECK_POINTS, EIGHTHS, LIMIT_TOLERANCE, GridMotion
 
 
 # Clarabel settings tried in turn. A smaller static regularisation than the
@@ -75,7 +75,8 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
     check_deadline (default deadline): the time.monotonic() value by which the check
     rounds must end (the caller's time for what follows the answer, its sampling). Where
     the last round still leaves a limit passed by more than LIMIT_TOLERANCE, the motion
-    is slowed until it keeps them at the check points (_slowed; motion.slowed).
+    is slowed uniformly until it keeps them at the check points
+    (GridMotion.slowed_to_limits; motion.slowed, the factor of its sd^2).
     """
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
@@ -105,43 +106,17 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
             break
         extra = (np.concatenate([extra[0], on]), np.concatenate([extra[1], theta]))
     if exact_limits and motion.limit_excess > LIMIT_TOLERANCE:
-        motion = _slowed(pd, motion)
+        slowed, c = motion.slowed_to_limits(pd)
+        slowed.solver_status, slowed.check_rounds = motion.solver_status, motion.check_rounds
+        slowed.slowed = c
+        motion = slowed
     return motion
-
-
-def _slowed(pd, motion):
-    """
-    ``motion`` slowed uniformly by the least that keeps its limits at the check points
-    (CHECK_POINTS of every interval): x = sd^2 times c < 1 makes every torque c (tau - g)
-    + g, which a limit passed by tau brings back onto it (where gravity g alone is inside
-    it), and every speed sqrt(c) times its own. The same path, about (1 - c) / 2 slower.
-    Its solver_status and check_rounds are the motion's, slowed = c, and limit_excess
-    that at the check points after it (the motion itself where gravity alone passes a
-    limit there: slowed = 1).
-    """
-    k, s, x = motion.inside(CHECK_POINTS)
-    m, b, g = pd.evaluate(s)
-    d = m * motion.a[k][:, None] + b * x[:, None]          # tau - g
-    hi, lo, xv = pd.tau_hi - g, pd.tau_lo - g, pd.x_max_velocity(s)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        c = np.where(d > hi, hi / d, np.where(d < lo, lo / d, 1.0))
-        c_v = np.where(x > xv, xv / x, 1.0)
-    c = min(float(np.min(c)), float(np.min(c_v)), 1.0)
-    if not (0.0 < c < 1.0 and np.all(hi > 0.0) and np.all(lo < 0.0)):
-        motion.slowed = 1.0
-        return motion
-    slowed = GridMotion(motion.s, c * motion.x)
-    slowed.solver_status, slowed.check_rounds = motion.solver_status, motion.check_rounds
-    slowed.limit_excess = float(max(np.max(slowed.limit_excess(pd, CHECK_POINTS)), 0.0))
-    slowed.slowed = c
-    return slowed
 
 
 # exact_limits: the velocity limits hold at EIGHTHS of every interval from the start; the
 # torques and speeds are checked at CHECK_POINTS, and where one is beyond a limit by more
 # than LIMIT_TOLERANCE (relative) the CHECK_ADDED worst of that interval and its neighbours
 # become constraints, CHECK_ROUNDS times at most
-CHECK_POINTS = np.arange(1, 32) / 32.0
 AT_NODES = np.array([0.0, 1.0])     # the ends of every interval
 CHECK_ADDED = 3
 CHECK_ROUNDS = 3

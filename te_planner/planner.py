@@ -195,10 +195,19 @@ def _direct_diagnostics(diag, motion, notes):
         notes.append(f'conic solver status {motion.solver_status}')
     elif left:
         notes.append('limits kept inside the grid intervals' + left)
-    if slowed < 1.0:
-        notes.append(f'slowed by {100 * (1 / slowed ** 0.5 - 1):.2g} % to keep its limits '
-                     f'inside the grid intervals after {motion.check_rounds} check rounds '
-                     '(raise grid_points for less)')
+    notes.extend(_slowed_note(motion))
+
+
+def _slowed_note(motion):
+    """[what the uniform slowing of a direct or TOPP-RA answer cost] where it was slowed
+    to keep its limits inside the grid intervals, else []."""
+    slowed = getattr(motion, 'slowed', 1.0)
+    if slowed >= 1.0:
+        return []
+    n = motion.check_rounds
+    return [f'slowed by {100 * (1 / slowed ** 0.5 - 1):.2g} % to keep its limits inside the '
+            f'grid intervals after {n} check round{"" if n == 1 else "s"} (raise '
+            'grid_points for less)']
 
 
 def _limits_left(motion):
@@ -771,10 +780,11 @@ class Planner:
                          'no motion: answered with them held at its grid points only')
                 return base.topp, 'toppra', d, n
             d.update(toppra_check_rounds=motion.check_rounds,
-                     toppra_limit_excess=motion.limit_excess)
+                     toppra_limit_excess=motion.limit_excess, toppra_slowed=motion.slowed)
             n.append(f'limits kept inside the grid intervals too{_limits_left(motion)} '
                      f'(TOPP-RA with them at the grid points only, the time-optimal baseline '
                      f'of other plans: {_fmt(base.topp.duration)} s)')
+            n.extend(_slowed_note(motion))
             return motion, 'toppra', d, n
         if method == 'pmp':
             motion, used = self._pmp(base, e, settings, deadline, d, n, warm)

@@ -28,6 +28,9 @@ EIGHTHS = np.arange(1, 8) / 8.0
 # how far (relative) a direct or TOPP-RA answer may be beyond a limit between its grid
 # points before the limits are added there and it is solved again
 LIMIT_TOLERANCE = 1e-4
+# where inside every grid interval a direct or TOPP-RA answer's torques and speeds are
+# checked against the limits
+CHECK_POINTS = np.arange(1, 32) / 32.0
 
 # Gauss-Legendre nodes and weights on [0, 1] for the energy quadrature
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
@@ -88,6 +91,30 @@ class GridMotion:
         th = np.tile(theta, N)
         return (k, self.s[k] + th * np.diff(self.s)[k],
                 (1.0 - th) * self.x[k] + th * self.x[k + 1])
+
+    def slowed_to_limits(self, pd, theta=CHECK_POINTS):
+        """
+        This motion slowed uniformly by the least that keeps the limits of pd at the
+        fractions theta of every interval: x = sd^2 times c < 1 makes every torque
+        c (tau - g) + g, which a limit passed by tau brings back onto it (where gravity g
+        alone is inside it), and every speed sqrt(c) times its own. The same path, about
+        (1 - c) / 2 slower. Returns (motion, c), its limit_excess set (the largest excess
+        left at theta); this motion itself and c = 1 where it keeps its limits, or where
+        gravity alone passes a limit along the path.
+        """
+        k, s, x = self.inside(theta)
+        m, b, g = pd.evaluate(s)
+        d = m * self.a[k][:, None] + b * x[:, None]            # tau - g
+        hi, lo, xv = pd.tau_hi - g, pd.tau_lo - g, pd.x_max_velocity(s)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            c = np.where(d > hi, hi / d, np.where(d < lo, lo / d, 1.0))
+            c_v = np.where(x > xv, xv / x, 1.0)
+        c = min(float(np.min(c)), float(np.min(c_v)), 1.0)
+        if not (0.0 < c < 1.0 and np.all(hi > 0.0) and np.all(lo < 0.0)):
+            return self, 1.0
+        slowed = GridMotion(self.s, c * self.x)
+        slowed.limit_excess = float(max(np.max(slowed.limit_excess(pd, theta)), 0.0))
+        return slowed, c
 
     def energy(self, pd):
         """Integral of tau^T tau dt [N^2 m^2 s] with tau from the path-dynamics splines."""

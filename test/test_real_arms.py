@@ -745,38 +745,37 @@ def test_a_toppra_answer_keeps_the_speed_at_its_check_points():
 
 
 @pytest.mark.parametrize('method', ['toppra', 'direct'])
-def test_limits_left_passed_by_the_last_check_round_are_in_the_message(panda, method,
-                                                                       monkeypatch):
+def test_limits_left_passed_by_the_last_check_round_slow_the_answer(panda, method,
+                                                                     monkeypatch):
     """
-    Where the last check round of a TOPP-RA answer leaves a limit passed inside a grid
-    interval by more than the checks' tolerance, the message says by how much (rather
-    than that the limits are kept); a direct answer is then slowed until it keeps them at
-    the check points (direct._slowed), and the message says by how much: no check round
-    after the first here.
+    Where the last check round of a TOPP-RA or direct answer leaves a limit passed inside
+    a grid interval by more than the checks' tolerance, the answer is slowed uniformly
+    until it keeps them at the check points (GridMotion.slowed_to_limits), and the message
+    says by how much: no check round after the first here. Its samples keep the limits;
+    with the rounds it is not slowed.
     """
     from te_planner import baseline, direct
     from te_planner.sampling import sample_trajectory
     monkeypatch.setattr(baseline if method == 'toppra' else direct, 'CHECK_ROUNDS', 0)
     names = panda.joint_names[:7]
     w = random_walk_waypoints(panda, names, 20, 20)
-    r = Planner(panda).plan(names, w, 0.0 if method == 'toppra' else 1e-5 ** 0.5, method)
+    eps = 0.0 if method == 'toppra' else 1e-5 ** 0.5
+    r = Planner(panda).plan(names, w, eps, method)
     assert r.success and r.method == method, r.message
-    left = r.diagnostics[f'{method}_limit_excess']
-    if method == 'toppra':
-        assert left > 1e-4 and f'to within {left:.2g} (relative) after its last check ' \
-            'round' in r.message, (left, r.message)
-        assert 'limits kept inside the grid intervals' in r.message
-    else:
-        assert left <= 1e-4 and r.diagnostics['direct_slowed'] < 1.0, r.diagnostics
-        assert 'slowed by' in r.message and 'to within' not in r.message, r.message
-        sub = panda.subset(names)
-        tr = sample_trajectory(sub, r.path, r.motion, 2e-4)
-        excess = max(np.max(np.abs(tr.tau) / sub.torque_limits),
-                     np.max(np.abs(tr.qd) / sub.velocity_limits)) - 1.0
-        assert excess < 1e-4, excess
+    left, slowed = (r.diagnostics[f'{method}_{k}'] for k in ('limit_excess', 'slowed'))
+    assert left <= 1e-4 and slowed < 1.0, r.diagnostics
+    assert f'slowed by {100 * (1 / slowed ** 0.5 - 1):.2g} %' in r.message, r.message
+    assert 'to within' not in r.message, r.message
+    sub = panda.subset(names)
+    tr = sample_trajectory(sub, r.path, r.motion, 2e-4)
+    excess = max(np.max(np.abs(tr.tau) / sub.torque_limits),
+                 np.max(np.abs(tr.qd) / sub.velocity_limits)) - 1.0
+    assert excess < 1e-4, excess
     monkeypatch.undo()
-    r = Planner(panda).plan(names, w, 0.0 if method == 'toppra' else 1e-5 ** 0.5, method)
-    assert r.diagnostics[f'{method}_limit_excess'] <= 1e-4 and 'to within' not in r.message
+    s = Planner(panda).plan(names, w, eps, method)
+    assert s.diagnostics[f'{method}_slowed'] == 1.0 and 'slowed' not in s.message, s.message
+    assert s.diagnostics[f'{method}_limit_excess'] <= 1e-4 and 'to within' not in s.message
+    assert s.motion_time < r.motion_time
 
 
 def test_a_light_arm_is_not_called_not_controllable():
@@ -854,8 +853,8 @@ def test_an_inaccurate_conic_solution_that_passes_a_limit_says_so(ur5):
     AlmostSolved, and the direct answer passed the shoulder's torque limit by 0.87 % at
     its last grid point. The status and the message say that the solver's answer passes a
     limit (not that the grid is too coarse); the answer is now slowed until it keeps the
-    limits (by 1.5 %, direct._slowed), and says so; pmp plans the same request within the
-    limits, below direct's cost.
+    limits (by 1.5 %, GridMotion.slowed_to_limits), and says so; pmp plans the same
+    request within the limits, below direct's cost.
     """
     tl = [3.0, 52.515030443490055, 16.893326563423695, 0.56, 0.56, 0.56]
     model = RobotModel.from_urdf_file(

@@ -250,10 +250,11 @@ def test_the_direct_answers_check_rounds_leave_time_for_the_sampling(arm, monkey
     its TOPP-RA baseline, and two pmp requests whose shooting failed ran out of time after
     sampling (10.06 s of 10) where direct alone answers in 3.8 s. Where the rounds stop
     with a limit still passed (here: none run), the motion is slowed until it keeps them
-    (direct._slowed). The built-in arm's 30-waypoint walk, whose direct answer needs one
-    check round: with all the budget kept for the sampling that round is not run, and the
-    answer is the motion before it, slowed by 1.7 % (it passed a torque limit by 3.4 % at a check point
-    between grid points, 1.5 % at the 1 ms samples), within the limits at every sample.
+    (GridMotion.slowed_to_limits). The built-in arm's 30-waypoint walk, whose direct
+    answer needs one check round: with all the budget kept for the sampling that round is
+    not run, and the answer is the motion before it, slowed by 1.7 % (it passed a torque
+    limit by 3.4 % at a check point between grid points, 1.5 % at the 1 ms samples),
+    within the limits at every sample.
     """
     import te_planner.planner as planner
     w = np.cumsum(np.random.default_rng(0).uniform(-1, 1, (30, 2)) * 0.05, axis=0)

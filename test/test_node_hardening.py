@@ -127,9 +127,12 @@ def test_parameters_answer_during_a_long_plan(client):
     # a plan long on any machine (the finest grid and the most RK4 steps the parameters
     # allow: 1.3 s in-process on this machine when fast; with 100000 steps alone it took
     # 0.45 s in a fresh clone's run, shorter than the wait and the answer): the parameter
-    # service answers while it runs
+    # service answers while it runs. Its budget is 60 s: with 10 s, under load (the suite's
+    # two processes and a third job on two cores) the shooting's share ran out and direct
+    # on the 20,000-point grid did not finish in the rest (10.9 s)
     assert _set(client, 'pmp_steps', 200000, ParameterType.PARAMETER_INTEGER).successful
     assert _set(client, 'grid_points', 20000, ParameterType.PARAMETER_INTEGER).successful
+    assert _set(client, 'planning_timeout', 60.0, ParameterType.PARAMETER_DOUBLE).successful
     box = {}
 
     def long_plan():
@@ -146,7 +149,7 @@ def test_parameters_answer_during_a_long_plan(client):
         answered = time.monotonic()
         assert ok.successful and _get(client, 'epsilon').double_value == 0.3
         th.join(timeout=120)
-        assert box['r'].success
+        assert box['r'].success, box['r'].message
         assert answered - t0 < 0.5 and answered < box['done'], (answered - t0,
                                                                 box['done'] - answered)
     finally:
@@ -154,3 +157,4 @@ def test_parameters_answer_during_a_long_plan(client):
         _set(client, 'pmp_steps', 2000, ParameterType.PARAMETER_INTEGER)
         _set(client, 'grid_points', 1000, ParameterType.PARAMETER_INTEGER)
         _set(client, 'epsilon', 0.1, ParameterType.PARAMETER_DOUBLE)
+        _set(client, 'planning_timeout', 10.0, ParameterType.PARAMETER_DOUBLE)

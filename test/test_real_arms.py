@@ -853,15 +853,19 @@ def test_an_inaccurate_conic_solution_that_passes_a_limit_says_so(ur5):
     AlmostSolved, and the direct answer passed the shoulder's torque limit by 0.87 % at
     its last grid point. The status and the message say that the solver's answer passes a
     limit (not that the grid is too coarse); the answer is now slowed until it keeps the
-    limits (by 1.5 %, GridMotion.slowed_to_limits), and says so; pmp plans the same
-    request within the limits, below direct's cost.
+    limits (by 0.44 %, GridMotion.slowed_to_limits), and says so; pmp plans the same
+    request within the limits, below direct's cost. The budget is 60 s: Clarabel's settings
+    in turn take 7-9 s here, and with 10 s the answer depended on the machine's load
+    (passing by 2.6 % instead of 0.87 % where the deadline cut its check rounds; the two
+    processes of the suite and a third job on two cores).
     """
     tl = [3.0, 52.515030443490055, 16.893326563423695, 0.56, 0.56, 0.56]
     model = RobotModel.from_urdf_file(
         example_robot_urdf('ur_description/urdf/ur5_robot.urdf'), torque_limits=tl)
     w0 = random_walk_waypoints(ur5, ur5.joint_names, 4, 31)
     w = w0[0] + 0.02 * (w0 - w0[0])
-    r = Planner(model).plan(ur5.joint_names, w, 0.2, 'direct')
+    settings = PlannerSettings(planning_timeout=60.0)
+    r = Planner(model).plan(ur5.joint_names, w, 0.2, 'direct', settings)
     assert r.success and r.method == 'direct', r.message
     over = np.max(np.abs(r.trajectory.tau) / tl) - 1
     status = r.diagnostics['direct_solver_status']
@@ -869,7 +873,7 @@ def test_an_inaccurate_conic_solution_that_passes_a_limit_says_so(ur5):
     assert f'conic solver status {status}' in r.message
     assert over < 1e-6 and r.diagnostics['direct_slowed'] < 1, (over, r.message)
     assert 'slowed by' in r.message, r.message
-    p = Planner(model).plan(ur5.joint_names, w, 0.2, 'pmp')
+    p = Planner(model).plan(ur5.joint_names, w, 0.2, 'pmp', settings)
     assert p.success and p.method == 'pmp', p.message
     assert np.max(np.abs(p.trajectory.tau) / tl) < 1 + 1e-6
     assert p.cost < r.cost

@@ -39,7 +39,8 @@ from te_planner_interfaces.msg import PlanResult as PlanResultMsg
 from te_planner_interfaces.srv import PlanTrajectory
 
 from .model import ModelError, RobotModel
-from .planner import METHODS, Planner, PlannerSettings, PlanningError, check_energy_weights
+from .planner import (METHODS, SETTING_RANGES as RANGES, Planner, PlannerSettings, PlanningError,
+                      check_energy_weights)
 from .pmp import warm_up
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -60,28 +61,31 @@ PARAMETERS = {
                        'are held, one per model joint (entries of named joints unused). '
                        'Unset: 0 (or mid-range if 0 is outside the limits).', None, False),
     'epsilon': (0.1, 'eps of J = t_f + eps^2 * integral(tau^T tau) dt for requests that do '
-                'not set one. 0: time-optimal.', (0.0, 100.0), False),
+                'not set one. 0: time-optimal.', RANGES['epsilon'], False),
     'method': ('pmp', 'Method for requests that do not name one: pmp, direct or toppra.',
                None, False),
     'grid_points': (1000, 'Intervals of the path grid (TOPP-RA, direct, path dynamics).',
-                    (20, 20000), False),
-    'pmp_steps': (2000, 'RK4 steps of the PMP integration over the motion.', (100, 200000),
-                  False),
-    'sample_period': (0.01, 'Period [s] of the output trajectory points.', (1e-4, 1.0), False),
+                    RANGES['grid_points'], False),
+    'pmp_steps': (2000, 'RK4 steps of the PMP integration over the motion.',
+                  RANGES['pmp_steps'], False),
+    'sample_period': (0.01, 'Period [s] of the output trajectory points.',
+                      RANGES['sample_period'], False),
     'fill_effort': (True, 'Fill effort on ~/trajectory (a position-controlled '
                     'joint_trajectory_controller rejects non-empty effort: set false).',
                     None, False),
-    'planning_timeout': (10.0, 'Time budget [s] of one plan; 0: none.', (0.0, 3600.0), False),
-    'max_waypoints': (1000, 'Most waypoints accepted in one request.', (2, 100000), False),
+    'planning_timeout': (10.0, 'Time budget [s] of one plan; 0: none.',
+                         RANGES['planning_timeout'], False),
+    'max_waypoints': (1000, 'Most waypoints accepted in one request.',
+                      RANGES['max_waypoints'], False),
     'max_trajectory_points': (100000, 'Most points of one answer: a longer motion at '
-                              'sample_period is refused before it is sampled.', (2, 10000000),
-                              False),
+                              'sample_period is refused before it is sampled.',
+                              RANGES['max_points'], False),
     'energy_weights': (None, 'Weights w_i >= 0 of each model joint in the energy: J = t_f + '
                        'eps^2 * integral(tau^T diag(w) tau) dt. Unset: all 1 (the paper\'s '
                        'cost).', None, False),
     'time_factor': (0.0, 'For topic plans: f >= 1 plans the time-energy optimum whose motion '
                     'time is f x the time-optimal time (its eps is found); 0: epsilon '
-                    'decides.', (0.0, 1000.0), False),
+                    'decides.', RANGES['time_factor'], False),
 }
 MODEL_PARAMETERS = ('gravity', 'torque_limits', 'velocity_limits', 'hold_positions')
 ARRAY_PARAMETERS = ('torque_limits', 'velocity_limits', 'hold_positions', 'energy_weights')

@@ -37,6 +37,19 @@ from .sampling import (LIMIT_TOLERANCE, JoinedMotion, check_samples, rounding_sl
 
 METHODS = ('pmp', 'direct', 'toppra')
 MAX_EPSILON = 100.0
+# what a PlannerSettings field may be (the node's parameters of these names have the same
+# ranges; its max_trajectory_points is max_points): check_settings
+SETTING_RANGES = {
+    'epsilon': (0.0, MAX_EPSILON),
+    'grid_points': (20, 20000),
+    'pmp_steps': (100, 200000),
+    'sample_period': (1e-4, 1.0),
+    'planning_timeout': (0.0, 3600.0),
+    'max_waypoints': (2, 100000),
+    'max_points': (2, 10000000),
+    'time_factor': (0.0, 1000.0),
+    'tolerance': (1e-12, 1e-2),
+}
 # a zero energy weight is taken as this fraction of the largest (the weighted problem is
 # solved in torques scaled by sqrt(w), which a zero would take the torque limit from)
 WEIGHT_FLOOR = 1e-12
@@ -244,9 +257,30 @@ def _fmt(x):
     return f'{x:.6g}'
 
 
+def check_settings(settings):
+    """PlanningError naming the first field of settings (a PlannerSettings) outside
+    SETTING_RANGES or not a number (the integer ones: not a whole number), or whose method
+    is unknown; the energy weights are checked against the request's model."""
+    for field, (lo, hi) in SETTING_RANGES.items():
+        value = getattr(settings, field)
+        v = _number(value, f'settings.{field}')
+        whole = isinstance(lo, int)
+        if not lo <= v <= hi or (whole and v != int(v)):
+            kind = 'a whole number' if whole else 'a number'
+            raise PlanningError(f'settings.{field} is {_shown(value)}: it must be {kind} in '
+                                f'[{lo:g}, {hi:g}]')
+    if settings.method not in METHODS:
+        raise PlanningError(f'settings.method {settings.method!r} is unknown: use one of '
+                            f'{", ".join(METHODS)}')
+
+
 def check_energy_weights(weights, joint_names):
     """weights as an array, one per joint of joint_names; PlanningError naming the bad one."""
-    w = np.asarray(weights, dtype=float).ravel()
+    try:
+        w = np.asarray(weights, dtype=float).ravel()
+    except (TypeError, ValueError, OverflowError):
+        raise PlanningError(f'energy_weights is {_shown(weights)}: its values must be '
+                            'numbers') from None
     if w.shape != (len(joint_names),):
         raise PlanningError(f'energy_weights has {w.size} entries; the model has '
                             f'{len(joint_names)} joints ({", ".join(joint_names)})')
@@ -441,9 +475,26 @@ class _Stages:
         self._last = now
 
 
+def _number(value, field):
+    """float(value); PlanningError naming the field where value is not a number (a caller
+    of plan() in Python may pass anything)."""
+    try:
+        return float(value)
+    except OverflowError:
+        raise PlanningError(f'{field} is {_shown(value)}: beyond the largest double') from None
+    except (TypeError, ValueError):
+        raise PlanningError(f'{field} is {_shown(value)}: it must be a number') from None
+
+
+def _shown(value, most=60):
+    """repr(value), cut to its first `most` characters."""
+    text = repr(value)
+    return text if len(text) <= most else text[:most] + '...'
+
+
 def _time_factor(value, settings, method):
     """The time factor of a request (0: none); PlanningError naming the field if bad."""
-    f = float(value)
+    f = _number(value, 'time_factor')
     if f < 0 and not math.isnan(f):
         f = float(settings.time_factor)
     if f == 0:
@@ -507,7 +558,7 @@ class Planner:
         return self._subsets[key]
 
     def _validate(self, joint_names, waypoints, epsilon, method, settings):
-        eps = float(epsilon)
+        eps = _number(epsilon, 'epsilon')
         if math.isnan(eps) or math.isinf(eps) or eps > MAX_EPSILON:
             raise PlanningError(f'epsilon is {eps}: it must be finite and at most {MAX_EPSILON} '
                                 f'(negative: use the node default {settings.epsilon})')
@@ -517,6 +568,9 @@ class Planner:
         if method not in METHODS:
             raise PlanningError(f'method {method!r} is unknown: use one of {", ".join(METHODS)} '
                                 '(or empty for the node default)')
+        if isinstance(joint_names, str) or not hasattr(joint_names, '__iter__'):
+            raise PlanningError(f'path.joint_names is {_shown(joint_names)}: it must be a list of '
+                                'joint names')
         names = list(joint_names)
         if not names:
             raise PlanningError('path.joint_names is empty: name the joints the waypoints move')
@@ -530,6 +584,9 @@ class Planner:
             if names.index(name) != i:
                 raise PlanningError(f'path.joint_names[{i}] {name!r} is listed twice '
                                     f'(first at index {names.index(name)})')
+        if not hasattr(waypoints, '__len__'):
+            raise PlanningError(f'path.points is {_shown(waypoints)}: it must be a list of '
+                                'waypoints (each a list of positions)')
         if len(waypoints) < 2:
             raise PlanningError(f'path.points has {len(waypoints)} point(s): a path needs at '
                                 'least 2 waypoints')
@@ -538,7 +595,11 @@ class Planner:
                                 f'{settings.max_waypoints} are accepted (max_waypoints)')
         rows = []
         for k, w in enumerate(waypoints):
-            w = np.asarray(w, dtype=float).ravel()
+            try:
+                w = np.asarray(w, dtype=float).ravel()
+            except (TypeError, ValueError, OverflowError):
+                raise PlanningError(f'path.points[{k}].positions is {_shown(w)}: its values '
+                                    'must be numbers') from None
             if w.shape != (len(names),):
                 raise PlanningError(f'path.points[{k}].positions has {w.size} values for '
                                     f'{len(names)} joint_names')
@@ -600,9 +661,13 @@ class Planner:
 
     def _plan(self, joint_names, waypoints, epsilon, method, settings, start, time_factor,
               cancel):
+        check_settings(settings)
         model, W, eps, method, dropped, kept, weights = self._validate(
             joint_names, waypoints, epsilon, method, settings)
         factor = _time_factor(time_factor, settings, method)
+        if cancel is not None and not callable(getattr(cancel, 'is_set', None)):
+            raise PlanningError(f'cancel is {_shown(cancel)}: it must be a threading.Event or '
+                                'None')
         deadline = Deadline(start + settings.planning_timeout if settings.planning_timeout > 0
                             else math.inf, cancel)
         clock = _Stages()

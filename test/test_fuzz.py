@@ -588,6 +588,47 @@ def check_message_answer(r, traj, names, rows, eps, method, *, effort=True):
                      message=r.message)
 
 
+# a Python caller of Planner.plan may pass anything: (arguments of plan, settings fields,
+# what the message must name). Each was an internal error before (a TypeError, ValueError
+# or ZeroDivisionError from inside the planner), or planned with a setting it ignored
+BAD_ARGUMENTS = [
+    (dict(epsilon=None), {}, 'epsilon is None'),
+    (dict(epsilon='0.1x'), {}, "epsilon is '0.1x'"),
+    (dict(epsilon=10 ** 400), {}, 'beyond the largest double'),
+    (dict(time_factor=None), {}, 'time_factor is None'),
+    (dict(waypoints=None), {}, 'path.points is None'),
+    (dict(waypoints=[['a', 'b'], [0.0, 0.0]]), {}, "path.points[0].positions is ['a', 'b']"),
+    (dict(waypoints=[[0.0, 0.0], [1.0, [2.0]]]), {}, 'path.points[1].positions is'),
+    (dict(joint_names=None), {}, 'path.joint_names is None'),
+    (dict(joint_names='joint1'), {}, "path.joint_names is 'joint1'"),
+    (dict(cancel=5), {}, 'cancel is 5'),
+    ({}, dict(sample_period=0.0), 'settings.sample_period is 0.0'),
+    ({}, dict(sample_period=math.nan), 'settings.sample_period is nan'),
+    ({}, dict(pmp_steps=0), 'settings.pmp_steps is 0'),
+    ({}, dict(grid_points=2.5), 'settings.grid_points is 2.5: it must be a whole number'),
+    ({}, dict(planning_timeout=None), 'settings.planning_timeout is None'),
+    ({}, dict(tolerance=-1.0), 'settings.tolerance is -1.0'),
+    ({}, dict(epsilon=-5.0), 'settings.epsilon is -5.0'),
+    ({}, dict(method='rrt'), "settings.method 'rrt'"),
+    ({}, dict(energy_weights=['a', 1.0]), 'energy_weights is'),
+]
+
+
+@pytest.mark.parametrize('args, fields, named', BAD_ARGUMENTS)
+def test_a_python_callers_bad_argument_is_named(args, fields, named):
+    """Planner.plan called from Python with arguments or settings of the wrong type or
+    outside their range: a failure whose message names the field and the value, never an
+    internal error."""
+    call = dict(joint_names=NAMES, waypoints=[[0.0, 0.0], [1.0, 0.5]], epsilon=-1.0,
+                method='', settings=PlannerSettings(**fields))
+    call.update(args)
+    r = Planner(ARM).plan(**call)
+    assert not r.success and named in r.message, r.message
+    assert not r.message.startswith('internal error') and r.trajectory is None, r.message
+    good = Planner(ARM).plan(NAMES, [[0.0, 0.0], [1.0, 0.5]], 0.1, 'pmp')
+    assert good.success, good.message
+
+
 def _record(problems, i, via, request, exc, answer=None):
     names, rows, eps, method = request
     problems.append(f'#{i} via {via}: {type(exc).__name__}: {exc}\n'

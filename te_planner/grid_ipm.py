@@ -32,22 +32,25 @@ import time
 import numpy as np
 from numba import njit
 
-from .direct import end_torque_rows, solve_direct
+from .direct import DirectFailure, end_torque_rows, solve_direct
 from .sampling import GridMotion
 
 TOLERANCE = 1e-8      # relative duality gap of an answer (Clarabel's default)
 MAX_ITERATIONS = 150
 
 
-def solve_on_nodes(pd, eps, deadline=None, nodes=None):
+def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True):
     """
     The time-energy optimal GridMotion on pd's grid points ``nodes`` (default all) with
     the limits at them, as :func:`.direct.solve_direct` gives it (DirectFailure where it
-    fails), by the banded interior-point method where it converges.
+    fails), by the banded interior-point method where it converges (else by the conic
+    solver; not with conic=False: DirectFailure).
     """
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
     x = solve_x(pd, float(eps) ** 2, nodes, deadline)
     if x is None:
+        if not conic:
+            raise DirectFailure('the banded interior-point method did not converge')
         return solve_direct(pd, eps, deadline, nodes)
     motion = GridMotion(pd.s[nodes], x)
     motion.solver_status, motion.check_rounds = 'optimal', 0

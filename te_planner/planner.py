@@ -59,6 +59,7 @@ TIME_FACTOR_TOLERANCE = 5e-4
 TIME_FACTOR_COARSE = 1e-2      # the search on coarse direct solutions stops this close,
 TIME_FACTOR_GRID = 30          # on this many grid intervals,
 TIME_FACTOR_SEED_GRID = 5e-4   # and then this close on the seed grid of multiple shooting
+TIME_FACTOR_FINE = 2e-4        # and this close on the whole grid (limits at its points)
 TIME_FACTOR_ITERATIONS = 12
 SPAN = 4.0          # the longest step of the search in log eps^2
 # the shortest step between consecutive waypoints (joint-space distance [rad or m]): a
@@ -710,7 +711,7 @@ class Planner:
         diag = {}
         if factor:
             eps, results = self._for_time(solve, factor, bases, notes, epsilon >= 0, diag,
-                                          warms, method)
+                                          warms, method, deadline)
         else:
             results = solve(eps)
         clock.mark(results[0][1])
@@ -860,7 +861,7 @@ class Planner:
 
     # ----------------------------------------------------------- time factor
     @staticmethod
-    def _for_time(solve, factor, bases, notes, eps_given, diag, warms, method):
+    def _for_time(solve, factor, bases, notes, eps_given, diag, warms, method, deadline):
         """
         eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
         solve(eps): the pieces of the path (bases, one unless it is split at reversals)
@@ -868,17 +869,18 @@ class Planner:
         multiplier, 1 / eps^2, for every piece).
 
         t_f(eps) increases with eps. The search (_search) runs on y = log(t_f / t_opt - 1),
-        the log of the excess time, against x = log eps^2, in three stages, each starting
-        where the one before ended: direct solutions on TIME_FACTOR_GRID intervals (their
-        time is about 1 % off), from the eps at which the TOPP-RA motion slowed down
-        uniformly by the factor would be optimal (_scaled_guess); direct solutions on the
-        seed grid of multiple shooting (about 5e-4 off), whose last ones seed the first
-        pmp plan; then solve itself, each pmp plan warm-started from the one before. With
-        gravity t_f(eps) is bounded (holding the arm costs energy too): a factor beyond
-        the slowest optimum is refused. For pmp where no velocity limit binds, single
-        shooting answers first and needs no seed, and a plan costs about two coarse direct
-        solves: there the search runs on solve alone, from the guess; for direct, the
-        second stage is left out.
+        the log of the excess time, against x = log eps^2, in stages, each starting where
+        the one before ended: direct solutions on TIME_FACTOR_GRID intervals (their time is
+        about 1 % off), from the eps at which the TOPP-RA motion slowed down uniformly by
+        the factor would be optimal (_scaled_guess); for pmp, direct solutions on the seed
+        grid of multiple shooting; direct solutions on the whole grid with the limits at
+        its grid points (TIME_FACTOR_FINE; the banded IPM), at whose eps the seed grid's
+        seeds the first pmp plan; then solve itself, each pmp plan warm-started from the
+        one before. With gravity t_f(eps) is bounded (holding the arm costs energy too): a
+        factor beyond the slowest optimum is refused. For pmp where no velocity limit
+        binds, single shooting answers first and needs no seed, and a plan costs about two
+        coarse direct solves: there the search runs on solve alone, from the guess; for
+        direct, the seed grid's stage is left out.
         """
         t_opt = sum(b.topp.duration for b in bases)
         if eps_given:
@@ -888,32 +890,40 @@ class Planner:
             notes.append('time_factor 1: the time-optimal plan')
             return 0.0, solve(0.0)
         x, slope, cheap = _scaled_guess(bases, factor), 1.0, 0
-        coarse_stage = (TIME_FACTOR_GRID, TIME_FACTOR_COARSE)
-        if method != 'pmp':
-            stages = [coarse_stage]
-        elif any(b.velocity_limited for b in bases):
-            # multiple shooting will need a seed: search on its grid
-            stages = [coarse_stage, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_SEED_GRID)]
-        else:                           # single shooting first: cheaper than coarse solves
+        seeding = (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_SEED_GRID)
+        # the last stage before the plans: the whole grid with the limits at its grid
+        # points (the banded IPM, 0.04-0.16 s on 1000 intervals of a 7-joint arm), within
+        # 1e-3 of the plans' times where the seed grid was 2 % off (the UR3's 40-waypoint
+        # walk at f = 1.02): every plan after it, a pmp or direct solve of 1-5 s there, is
+        # one fewer
+        stages = [(TIME_FACTOR_GRID, TIME_FACTOR_COARSE), (None, TIME_FACTOR_FINE)]
+        if method == 'pmp' and any(b.velocity_limited for b in bases):
+            stages.insert(1, seeding)   # multiple shooting will need a seed: on its grid
+        elif method == 'pmp':           # single shooting first: cheaper than coarse solves
             stages = []
-        last = []
         for n, tol in stages:
-            nodes = [pmp.ladder.seed_nodes(b.pd_e, n) for b in bases]
-            last = []                   # this stage's latest solutions
+            nodes = [None if n is None else pmp.ladder.seed_nodes(b.pd_e, n) for b in bases]
 
+            # (on the whole grid the banded IPM alone: the conic solver where it fails
+            # took 0.2-0.5 s a solve, the Baxter's 4-waypoint walk at f = 1.02)
             def coarse(e):
-                last[:] = [e] + [solve_on_nodes(b.pd_e, e, nodes=k) for b, k in zip(bases, nodes)]
-                return sum(m.duration for m in last[1:]), None
+                return sum(solve_on_nodes(b.pd_e, e, deadline, k, conic=n is not None).duration
+                           for b, k in zip(bases, nodes)), None
             try:
                 x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol, bold=True)
                 cheap += k
             except (DirectFailure, _Beyond) as exc:
                 if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
                     raise
-        if last and stages[-1][0] == pmp.ladder.SEED_INTERVALS:
-            # on the seed grid: the seeds of multiple shooting at the eps of the first plan
-            for warm, motion in zip(warms, last[1:]):
-                warm['seed'] = (last[0], motion)
+        if seeding in stages:
+            # the seeds of multiple shooting at the eps of the first plan
+            e = math.exp(0.5 * x)
+            for warm, b in zip(warms, bases):
+                try:
+                    warm['seed'] = (e, solve_on_nodes(b.pd_e, e, deadline, pmp.ladder.seed_nodes(
+                        b.pd_e, pmp.ladder.SEED_INTERVALS)))
+                except DirectFailure:
+                    pass            # the plan's ladder computes its own
 
         def plans(e):
             res = solve(e)
@@ -923,7 +933,7 @@ class Planner:
         diag['time_factor_solves'] = count
         notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
                      f'{sum(r[0].duration for r in res) / t_opt:.5f} x time-optimal ({count} '
-                     f'plans, after {cheap} coarse direct ones)')
+                     f'plan{"" if count == 1 else "s"}, after {cheap} coarse direct ones)')
         return e, res
 
     # ---------------------------------------------------------------- methods

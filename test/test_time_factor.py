@@ -76,3 +76,22 @@ def test_time_factor_one_is_time_optimal(arm):
     assert r.success and r.method == 'toppra' and r.epsilon == 0.0, r.message
     assert r.motion_time == r.time_optimal_time
     np.testing.assert_allclose(r.cost, r.motion_time)
+
+
+def test_the_search_ends_on_the_whole_grid_before_its_plans():
+    """
+    Before the plans (pmp or direct solves, 1-5 s each on a 40-waypoint walk) the search
+    ends on direct solutions of the whole grid with the limits at its grid points (the
+    banded IPM, TIME_FACTOR_FINE): the seed grid's root was 2 % off the plans' on the
+    UR3's 40-waypoint walk at f = 1.02, which took 3 plans and ran out of the default
+    budget. On its 15-waypoint walk (seed 1) at f = 1.02 the search took 3 plans, now at
+    most 2, and the answer is pmp's, within the factor's tolerance.
+    """
+    from te_planner.planner import TIME_FACTOR_TOLERANCE, PlannerSettings
+    ur3 = RobotModel.from_urdf_file(example_robot_urdf('ur_description/urdf/ur3_robot.urdf'))
+    w = random_walk_waypoints(ur3, ur3.joint_names, 15, 1)
+    settings = PlannerSettings(planning_timeout=60.0, time_factor=1.02)
+    r = Planner(ur3).plan(ur3.joint_names, w, -1.0, 'pmp', settings)
+    assert r.success and r.method == 'pmp', r.message
+    assert abs(r.motion_time / (1.02 * r.time_optimal_time) - 1) <= TIME_FACTOR_TOLERANCE
+    assert r.diagnostics['time_factor_solves'] <= 2, r.message

@@ -874,9 +874,8 @@ class Planner:
         about 1 % off), from the eps at which the TOPP-RA motion slowed down uniformly by
         the factor would be optimal (_scaled_guess); for pmp, direct solutions on the seed
         grid of multiple shooting; direct solutions on the whole grid with the limits at
-        its grid points (TIME_FACTOR_FINE; the banded IPM), at whose eps the seed grid's
-        seeds the first pmp plan; then solve itself, each pmp plan warm-started from the
-        one before. With gravity t_f(eps) is bounded (holding the arm costs energy too): a
+        its grid points (TIME_FACTOR_FINE; the banded IPM); then solve itself, each pmp
+        plan warm-started from the one before. With gravity t_f(eps) is bounded (holding the arm costs energy too): a
         factor beyond the slowest optimum is refused. For pmp where no velocity limit
         binds, single shooting answers first and needs no seed, and a plan costs about two
         coarse direct solves: there the search runs on solve alone, from the guess; for
@@ -890,7 +889,6 @@ class Planner:
             notes.append('time_factor 1: the time-optimal plan')
             return 0.0, solve(0.0)
         x, slope, cheap = _scaled_guess(bases, factor), 1.0, 0
-        seeding = (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_SEED_GRID)
         # the last stage before the plans: the whole grid with the limits at its grid
         # points (the banded IPM, 0.04-0.16 s on 1000 intervals of a 7-joint arm), within
         # 1e-3 of the plans' times where the seed grid was 2 % off (the UR3's 40-waypoint
@@ -898,7 +896,8 @@ class Planner:
         # one fewer
         stages = [(TIME_FACTOR_GRID, TIME_FACTOR_COARSE), (None, TIME_FACTOR_FINE)]
         if method == 'pmp' and any(b.velocity_limited for b in bases):
-            stages.insert(1, seeding)   # multiple shooting will need a seed: on its grid
+            # multiple shooting will need a seed: on its grid
+            stages.insert(1, (pmp.ladder.SEED_INTERVALS, TIME_FACTOR_SEED_GRID))
         elif method == 'pmp':           # single shooting first: cheaper than coarse solves
             stages = []
         for n, tol in stages:
@@ -915,15 +914,6 @@ class Planner:
             except (DirectFailure, _Beyond) as exc:
                 if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
                     raise
-        if seeding in stages:
-            # the seeds of multiple shooting at the eps of the first plan
-            e = math.exp(0.5 * x)
-            for warm, b in zip(warms, bases):
-                try:
-                    warm['seed'] = (e, solve_on_nodes(b.pd_e, e, deadline, pmp.ladder.seed_nodes(
-                        b.pd_e, pmp.ladder.SEED_INTERVALS)))
-                except DirectFailure:
-                    pass            # the plan's ladder computes its own
 
         def plans(e):
             res = solve(e)
@@ -943,10 +933,8 @@ class Planner:
         coarse direct seed with its velocity arcs and singular points, the same from a finer
         seed, velocity arcs phase by phase, continuation). When every rung fails, multiple
         shooting from a direct solution on the whole grid, and the direct answer if that
-        fails too. warm: a
-        dict whose 'state' is the last pmp solution on this path (kept there for the next
-        call, to start from) and whose 'seed' (eps, direct solution on the seed grid) seeds
-        multiple shooting at that eps.
+        fails too. warm: a dict whose 'state' is the last pmp solution on this path (kept
+        there for the next call, to start from).
 
         Where the TOPP-RA motion reaches no velocity limit (_Base.velocity_limited), the
         rungs that cannot ride one are tried first. The shooting (the ladder and the shot
@@ -963,8 +951,6 @@ class Planner:
                               velocity_limited=base.velocity_limited,
                               n_steps=settings.pmp_steps, deadline=shooting,
                               tol=settings.tolerance, warm=warm.get('state'))
-        if warm.get('seed', (None,))[0] == eps:      # the time_factor search's direct solution
-            problem.use_seed(warm.pop('seed')[1])
 
         def by_direct(why):
             diag['seed_time'] = problem.seed_time

@@ -184,9 +184,8 @@ def solve_time_optimal(path, pd, exact_limits=False, at_nodes=None):
         extra = (extra or []) + [CHECK_POINTS[np.argmax(over, axis=1)]]
     if motion is at_nodes:          # kept as it is: the baseline's own object stays clean
         motion = GridMotion(motion.s, motion.x)
-    motion.limit_excess, motion.slowed = excess, 1.0
+    motion.limit_excess = excess
     if excess > LIMIT_TOLERANCE:
-        motion, c = motion.slowed_to_limits(pd)
-        motion.slowed = c
+        motion = motion.slowed_to_limits(pd)
     motion.check_rounds = rounds
     return motion

@@ -106,9 +106,8 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
             break
         extra = (np.concatenate([extra[0], on]), np.concatenate([extra[1], theta]))
     if exact_limits and motion.limit_excess > LIMIT_TOLERANCE:
-        slowed, c = motion.slowed_to_limits(pd)
+        slowed = motion.slowed_to_limits(pd)
         slowed.solver_status, slowed.check_rounds = motion.solver_status, motion.check_rounds
-        slowed.slowed = c
         motion = slowed
     return motion
 

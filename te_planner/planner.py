@@ -200,10 +200,9 @@ def _direct_diagnostics(diag, motion, notes):
     message too where the solver's inaccurate answer passes one at its grid points, or
     its last check round left one passed inside an interval, by more than
     LIMIT_TOLERANCE)."""
-    slowed = getattr(motion, 'slowed', 1.0)
     diag.update(direct_solver_status=motion.solver_status,
                 direct_check_rounds=motion.check_rounds,
-                direct_limit_excess=motion.limit_excess, direct_slowed=slowed)
+                direct_limit_excess=motion.limit_excess, direct_slowed=motion.slowed)
     left = _limits_left(motion)
     if 'passes a limit' in motion.solver_status:
         notes.append(f'conic solver status {motion.solver_status}')
@@ -215,11 +214,10 @@ def _direct_diagnostics(diag, motion, notes):
 def _slowed_note(motion):
     """[what the uniform slowing of a direct or TOPP-RA answer cost] where it was slowed
     to keep its limits inside the grid intervals, else []."""
-    slowed = getattr(motion, 'slowed', 1.0)
-    if slowed >= 1.0:
+    if motion.slowed >= 1.0:
         return []
     n = motion.check_rounds
-    return [f'slowed by {100 * (1 / slowed ** 0.5 - 1):.2g} % to keep its limits inside the '
+    return [f'slowed by {100 * (1 / motion.slowed ** 0.5 - 1):.2g} % to keep its limits inside the '
             f'grid intervals after {n} check round{"" if n == 1 else "s"} (raise '
             'grid_points for less)']
 

@@ -43,6 +43,7 @@ class GridMotion:
     Piecewise-constant sdd on the s grid.
 
     s: (N+1,) grid; x: (N+1,) sd^2 at the nodes, x[0] = x[N] = 0 for rest to rest.
+    slowed: the factor of sd^2 of slowed_to_limits that made it (1: not slowed).
     """
 
     def __init__(self, s, x):
@@ -55,6 +56,7 @@ class GridMotion:
         with np.errstate(divide='ignore'):
             self.dt = np.where(speed > 0, 2.0 * h / speed, np.inf)
         self.t = np.concatenate([[0.0], np.cumsum(self.dt)])
+        self.slowed = 1.0
 
     @property
     def duration(self):
@@ -98,9 +100,9 @@ class GridMotion:
         fractions theta of every interval: x = sd^2 times c < 1 makes every torque
         c (tau - g) + g, which a limit passed by tau brings back onto it (where gravity g
         alone is inside it), and every speed sqrt(c) times its own. The same path, about
-        (1 - c) / 2 slower. Returns (motion, c), its limit_excess set (the largest excess
-        left at theta); this motion itself and c = 1 where it keeps its limits, or where
-        gravity alone passes a limit along the path.
+        (1 - c) / 2 slower. Returns that motion, its slowed = c and limit_excess set (the
+        largest excess left at theta); this motion itself where it keeps its limits, or
+        where gravity alone passes a limit along the path.
         """
         k, s, x = self.inside(theta)
         m, b, g = pd.evaluate(s)
@@ -111,10 +113,11 @@ class GridMotion:
             c_v = np.where(x > xv, xv / x, 1.0)
         c = min(float(np.min(c)), float(np.min(c_v)), 1.0)
         if not (0.0 < c < 1.0 and np.all(hi > 0.0) and np.all(lo < 0.0)):
-            return self, 1.0
+            return self
         slowed = GridMotion(self.s, c * self.x)
+        slowed.slowed = c
         slowed.limit_excess = float(max(np.max(slowed.limit_excess(pd, theta)), 0.0))
-        return slowed, c
+        return slowed
 
     def energy(self, pd):
         """Integral of tau^T tau dt [N^2 m^2 s] with tau from the path-dynamics splines."""

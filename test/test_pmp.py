@@ -277,6 +277,34 @@ def test_the_seed_between_its_grid_points_never_falls_to_rest():
     np.testing.assert_array_equal(seed.u(fine[~kept]), GridMotion(s, x).a[k[~kept]])
 
 
+def test_segments_shot_in_one_parallel_call_equal_each_shot_alone(arm):
+    """
+    kernel.segments shoots the segments of one residual in parallel (numba prange): each
+    arrival row must be the one that segment gives when shot alone (no state shared
+    between the iterations), bit for bit, forward and backward, in both modes. The
+    built-in arm's 30-waypoint random walk at eps = 0.1, from its seed's junctions.
+    """
+    from te_planner.grid_ipm import solve_on_nodes
+    from te_planner.pmp.common import seed_arcs
+    walk = np.cumsum(np.random.default_rng(3).uniform(-1.0, 1.0, (30, 2)) * 0.05, axis=0)
+    path = JointPath(walk)
+    pd = compute_path_dynamics(arm, path, path.grid(1000))
+    eps2 = 0.01
+    guess = solve_on_nodes(pd, eps2 ** 0.5, nodes=pmp.ladder.seed_nodes(pd, 150))
+    seed = multiple._Seed(guess, seed_arcs(pd, guess))
+    prob = multiple._Problem(pd, pd.reversed(), eps2, multiple._place(pd, seed, 64),
+                             guess.duration / 500, 6100, None)
+    Z, _, _ = multiple._initial(prob, seed)
+    arrays = prob.arrays(Z)
+    assert prob.M > 100 and arrays[1][-1] and not arrays[1][0]
+    for soft in (True, False):
+        together = prob.shoot(arrays, soft)
+        alone = np.concatenate([prob.shoot(tuple(a[i:i + 1] for a in arrays), soft)
+                                for i in range(prob.M)])
+        np.testing.assert_array_equal(together, alone)
+        assert np.sum(prob.reached(together)) > 0.9 * prob.M
+
+
 def test_motion_between_nodes_without_velocity_limits(arm):
     """Path dynamics without velocity limits (v_max None): the motion between nodes is the
     nodes alone, also where the nodes are marked as riding a boundary (the speed of a

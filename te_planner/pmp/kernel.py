@@ -34,7 +34,7 @@ exception): every caller checks its results for finite values.
 """
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # arc codes
 INTERIOR = 0
@@ -740,21 +740,23 @@ def segment_start(grid, coef, tau_lo, tau_hi, vst, eps2, kind, joint, s0, a, lam
     return v, ss, sd, l1, lam2
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', parallel=True)
 def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps2, kind,
              backward, joint, s0, a, lam2, lam1, target, dt, max_steps, soft, out):
     """
-    Multiple-shooting segments in one call: segment i starts as kind[i] says (SEG_*, with
-    costate lam2[i], and lam1 from H = 0 except from rest, where it is lam1[i]; on the
-    reversed path where backward[i]) and runs to target[i] (on the reversed path: its own
-    s), in mode SOFT if soft. out[i] = (status, s_end, sd_end, u_end, lam1_end, lam2_end):
-    the kernel's end state, u and lam2 in the forward path's convention for backward
-    segments.
+    Multiple-shooting segments in one call, in parallel (numba prange, NUMBA_NUM_THREADS
+    threads, by default one per core: each row is the one its segment gives alone, for any
+    number of threads; test_pmp checks it bit for bit): segment i starts as kind[i] says
+    (SEG_*, with costate lam2[i], and lam1 from H = 0 except from rest, where it is
+    lam1[i]; on the reversed path where backward[i]) and runs to target[i] (on the
+    reversed path: its own s), in mode SOFT if soft. out[i] = (status, s_end, sd_end,
+    u_end, lam1_end, lam2_end): the kernel's end state, u and lam2 in the forward path's
+    convention for backward segments.
     """
-    dummy_t = np.empty(1)
-    dummy_y = np.empty((1, 5))
-    dummy_i = np.empty(1, dtype=np.int64)
-    for i in range(kind.shape[0]):
+    for i in prange(kind.shape[0]):
+        dummy_t = np.empty(1)
+        dummy_y = np.empty((1, 5))
+        dummy_i = np.empty(1, dtype=np.int64)
         if backward[i]:
             g, c, br = rgrid, rcoef, rbreaks
         else:

@@ -50,3 +50,26 @@ def test_each_node_is_where_the_motion_before_it_arrives(case):
     # departs from the segment shot backwards from it)
     tol = PlannerSettings().tolerance
     assert np.max(gap) < tol * np.max(y[:, 1]), (np.max(gap), t[later][np.argmax(gap)])
+
+
+def test_samples_evaluated_in_parallel_equal_each_evaluated_alone():
+    """
+    ShotMotion.state evaluates the sample times in parallel runs (kernel.dense, numba
+    prange): each sample's (s, sd, sdd) must be the one it gets evaluated alone, bit for
+    bit, on the interior, on velocity boundary arcs and at the junctions; with fewer
+    samples than runs too. The UR5's 10-waypoint walk at eps^2 = 1e-4 (6 velocity arcs).
+    """
+    model = RobotModel.from_urdf_file(example_robot_urdf('ur_description/urdf/ur5_robot.urdf'))
+    w = random_walk_waypoints(model, model.joint_names, 10, 10)
+    r = Planner(model).plan(model.joint_names, w, 1e-2, 'pmp',
+                            PlannerSettings(planning_timeout=60))
+    assert r.success and r.method == 'pmp', r.message
+    m = r.motion
+    assert np.sum(m.bjoint >= 0) > 100           # nodes on velocity boundaries
+    t = np.concatenate([np.linspace(0.0, m.duration, 2001), m.t])   # the nodes too
+    together = m.state(t)
+    alone = np.array([[v[0] for v in m.state(t[i:i + 1])] for i in range(len(t))]).T
+    for a, b in zip(together, alone):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(m.state(t[::700]), together):
+        np.testing.assert_array_equal(a, b[::700])

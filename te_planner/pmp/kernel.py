@@ -589,12 +589,29 @@ def _store(rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, i, t, y, dy, u, arc, H):
     rec_H[i] = H
 
 
-@njit(cache=True, error_model='numpy')
+DENSE_CHUNKS = 64    # dense: runs of samples evaluated in parallel
+
+
+@njit(cache=True, error_model='numpy', parallel=True)
 def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out, s_out, sd_out,
           u_out):
     """
     States of a recorded shot at the times t_out (increasing): (s, sd, u) into s_out,
-    sd_out, u_out.
+    sd_out, u_out; DENSE_CHUNKS runs of them in parallel (numba prange), each sample's
+    state the same as evaluated alone (_dense_run).
+    """
+    m = t_out.shape[0]
+    runs = min(m, DENSE_CHUNKS)
+    for r in prange(runs):
+        _dense_run(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out,
+                   s_out, sd_out, u_out, r * m // runs, (r + 1) * m // runs)
+
+
+@njit(cache=True, error_model='numpy')
+def _dense_run(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out, s_out,
+               sd_out, u_out, first, end):
+    """
+    dense for the samples first..end-1 of t_out.
 
     Each is integrated from the node before it, with the control law of that node's arc
     (bjoint: the velocity boundary it rides, -1: none), as the shot itself was: RK4
@@ -622,7 +639,7 @@ def dense(grid, coef, tau_lo, tau_hi, vst, eps2, t_nodes, y_nodes, bjoint, t_out
     mode0 = vst[n + 1]
     node = 0
     kk = 0
-    for i in range(t_out.shape[0]):
+    for i in range(first, end):
         t = t_out[i]
         while node < K - 2 and t_nodes[node + 1] <= t:
             node += 1

@@ -216,10 +216,9 @@ def _slowed_note(motion):
     to keep its limits inside the grid intervals, else []."""
     if motion.slowed >= 1.0:
         return []
-    n = motion.check_rounds
-    return [f'slowed by {100 * (1 / motion.slowed ** 0.5 - 1):.2g} % to keep its limits inside the '
-            f'grid intervals after {n} check round{"" if n == 1 else "s"} (raise '
-            'grid_points for less)']
+    n, percent = motion.check_rounds, 100 * (1 / motion.slowed ** 0.5 - 1)
+    return [f'slowed by {percent:.2g} % to keep its limits inside the grid intervals after '
+            f'{n} check round{"" if n == 1 else "s"} (raise grid_points for less)']
 
 
 def _limits_left(motion):
@@ -873,11 +872,11 @@ class Planner:
         the factor would be optimal (_scaled_guess); for pmp, direct solutions on the seed
         grid of multiple shooting; direct solutions on the whole grid with the limits at
         its grid points (TIME_FACTOR_FINE; the banded IPM); then solve itself, each pmp
-        plan warm-started from the one before. With gravity t_f(eps) is bounded (holding the arm costs energy too): a
-        factor beyond the slowest optimum is refused. For pmp where no velocity limit
-        binds, single shooting answers first and needs no seed, and a plan costs about two
-        coarse direct solves: there the search runs on solve alone, from the guess; for
-        direct, the seed grid's stage is left out.
+        plan warm-started from the one before. With gravity t_f(eps) is bounded (holding
+        the arm costs energy too): a factor beyond the slowest optimum is refused. For pmp
+        where no velocity limit binds, single shooting answers first and needs no seed, and
+        a plan costs about two coarse direct solves: there the search runs on solve alone,
+        from the guess; for direct, the seed grid's stage is left out.
         """
         t_opt = sum(b.topp.duration for b in bases)
         if eps_given:

@@ -5,6 +5,11 @@ import os
 # every plan in the tests (in-process, and in the nodes they start) fails loudly, as an
 # internal error, if its published samples fail their check (te_planner.sampling)
 os.environ['TE_PLANNER_STRICT_CHECKS'] = '1'
+# the suite runs in two processes on the two cores: each plans on one numba thread (and so
+# do the nodes it starts); with one per core in each, their threads contended, and the 2 s
+# budget of test_a_failing_shooting_leaves_time_for_the_direct_answer ran out in a fresh
+# clone's run (a user's planner has the cores to itself: README)
+os.environ.setdefault('NUMBA_NUM_THREADS', '1')
 # the run's base ROS domain, set before pytest-xdist starts its workers, which inherit it
 # (test/ros_helpers.isolate_ros: 4 domains from it for every worker)
 if 'PYTEST_XDIST_WORKER' not in os.environ:

@@ -58,6 +58,8 @@ def test_samples_evaluated_in_parallel_equal_each_evaluated_alone():
     prange): each sample's (s, sd, sdd) must be the one it gets evaluated alone, bit for
     bit, on the interior, on velocity boundary arcs and at the junctions; with fewer
     samples than runs too. The UR5's 10-waypoint walk at eps^2 = 1e-4 (6 velocity arcs).
+    (The suite runs it on one thread, conftest; with NUMBA_NUM_THREADS unset, on all
+    cores.)
     """
     model = RobotModel.from_urdf_file(example_robot_urdf('ur_description/urdf/ur5_robot.urdf'))
     w = random_walk_waypoints(model, model.joint_names, 10, 10)

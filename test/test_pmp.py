@@ -282,7 +282,8 @@ def test_segments_shot_in_one_parallel_call_equal_each_shot_alone(arm):
     kernel.segments shoots the segments of one residual in parallel (numba prange): each
     arrival row must be the one that segment gives when shot alone (no state shared
     between the iterations), bit for bit, forward and backward, in both modes. The
-    built-in arm's 30-waypoint random walk at eps = 0.1, from its seed's junctions.
+    built-in arm's 30-waypoint random walk at eps = 0.1, from its seed's junctions. (The
+    suite runs it on one thread, conftest; with NUMBA_NUM_THREADS unset, on all cores.)
     """
     from te_planner.grid_ipm import solve_on_nodes
     from te_planner.pmp.common import seed_arcs

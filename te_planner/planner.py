@@ -947,7 +947,8 @@ class Planner:
         problem = pmp.Problem(pd, eps ** 2, base.topp.duration,
                               velocity_limited=base.velocity_limited,
                               n_steps=settings.pmp_steps, deadline=shooting,
-                              tol=settings.tolerance, warm=warm.get('state'))
+                              tol=settings.tolerance, warm=warm.get('state'),
+                              profile=base.topp)
 
         def by_direct(why):
             diag['seed_time'] = problem.seed_time

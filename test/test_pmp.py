@@ -152,6 +152,33 @@ def test_multiple_shooting_and_continuation_agree_with_single_shooting(arm, eps2
     assert len(cont.continuation) >= 2 and multi.max_abs_H < 1e-4
 
 
+@pytest.mark.parametrize('k, step, seed', [(6, 0.2, 11), (12, 0.1, 12), (25, 0.05, 13)])
+def test_single_shooting_is_tried_last_where_one_shot_cannot_be_steered(planner, arm, k,
+                                                                         step, seed):
+    """
+    Along a random walk the costate growth of the TOPP-RA motion passes ALONE_GROWTH
+    e-folds and single shooting fails (tried here on its own), so the ladder tries it
+    after multiple shooting, which answers with no failed rung before it; on a smooth path
+    the growth is small and single shooting answers first.
+    """
+    walk = np.cumsum(np.random.default_rng(seed).uniform(-1.0, 1.0, (k, 2)) * step, axis=0)
+    for waypoints, steerable in ((walk, False), (ARM_PATHS['s_curve'], True)):
+        path = JointPath(waypoints)
+        pd = compute_path_dynamics(arm, path, path.grid(1000))
+        topp = solve_time_optimal(path, pd)
+        problem = pmp.Problem(pd, 0.01, topp.duration, profile=topp)
+        assert problem.steerable_alone is steerable
+        r = planner.plan(NAMES, waypoints, 0.1, 'pmp')
+        assert r.success and r.method == 'pmp', r.message
+        if steerable:
+            assert r.diagnostics['shooting'] == 'single shooting', r.message
+            continue
+        with pytest.raises(pmp.PmpFailure):
+            single.shoot(pd, 0.01, problem.t_guess, 2000, None, 1e-6)
+        assert r.diagnostics['shooting'].startswith('multiple shooting'), r.message
+        assert 'single shooting' not in r.message, r.message
+
+
 @pytest.mark.parametrize('name, weights, eps2', [('bend', (1.0, 4.0), 0.005),
                                                  ('s_curve', (0.25, 1.0), 0.001),
                                                  ('bend', (1.0, 0.0), 0.01)])

@@ -10,6 +10,7 @@ the message.
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -21,6 +22,10 @@ SEED_INTERVALS = 150   # intervals of the coarse direct solution that seeds mult
 FINE_SEED_INTERVALS = 400   # the same for a second attempt, where the first fails
 SEED_TURN_SPAN = 1.0   # turning lengths a SEED_INTERVALS seed interval spans at most
 SEGMENTS = 64          # segments of multiple shooting, at equal fractions of the seed's time
+# e-folds of costate growth (multiple.growth) along the TOPP-RA motion beyond which one shot
+# over the whole path cannot be steered: -ln of float64's epsilon, where the last bit of
+# lam1(0) moves the end by more than the end's whole scale
+ALONE_GROWTH = float(-np.log(np.finfo(float).eps))
 
 
 @dataclass
@@ -46,6 +51,7 @@ class Problem:
     tol: float = 1e-6
     seed_time: float = 0.0      # [s] spent on the seed
     warm: object = None         # a PmpSolution of the same path at a nearby eps, or None
+    profile: object = None      # the TOPP-RA GridMotion of pd, or None
     _seed: dict = field(default_factory=dict)
 
     def seed(self, intervals=SEED_INTERVALS):
@@ -69,6 +75,16 @@ class Problem:
         """Take guess, a direct solution at this eps on seed_nodes(pd, intervals) (or any
         grid of pd's, under another key), as that seed."""
         self._seed[intervals] = guess, seed_arcs(self.pd, guess)
+
+    @cached_property
+    def steerable_alone(self):
+        """Whether one shot over the whole path (single shooting) can be steered: the
+        costate growth along the TOPP-RA motion is at most ALONE_GROWTH e-folds. A random
+        walk's sharp turns exceed it many times over (the built-in arm's 5-waypoint walk
+        of 0.3 rad steps: 42 e-folds; its 200-waypoint walk: 2,700), a smooth path does
+        not (the built-in arm's s-curve: 4-5)."""
+        return (self.profile is None
+                or bool(multiple.growth(self.pd, self.profile)[1][-1] <= ALONE_GROWTH))
 
     @property
     def t_guess(self):
@@ -189,6 +205,7 @@ class Rung:
     name: str
     solve: object          # Problem -> PmpSolution
     applies: object        # Problem -> bool
+    alone: bool = False    # single shooting: one shot over the whole path
 
 
 # the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
@@ -197,20 +214,24 @@ class Rung:
 # continuation in eps. (Where all fail, the planner shoots once more from its direct answer:
 # from_direct.)
 RUNGS = (
-    Rung('single shooting', _single, lambda p: not p.velocity_limited),
+    Rung('single shooting', _single, lambda p: not p.velocity_limited, alone=True),
     Rung('multiple shooting', _multiple, lambda p: True),
     Rung('multiple shooting on a finer seed', _finer, lambda p: True),
     Rung('velocity arcs phase by phase', _phases, lambda p: p.velocity_limited),
-    Rung('continuation', _continuation, lambda p: not p.velocity_limited),
+    Rung('continuation', _continuation, lambda p: not p.velocity_limited, alone=True),
 )
 
 
 def solve(problem, rungs=RUNGS):
     """
     The first rung's answer that passes the check; raises PmpFailure naming every rung's
-    reason if none does. PlanningTimeout passes through.
+    reason if none does. PlanningTimeout passes through. Where one shot over the whole
+    path cannot be steered (Problem.steerable_alone), the single-shooting rungs are tried
+    last (in their order).
     """
     reasons = []
+    if any(r.alone and r.applies(problem) for r in rungs) and not problem.steerable_alone:
+        rungs = [r for r in rungs if not r.alone] + [r for r in rungs if r.alone]
     for rung in rungs:
         if not rung.applies(problem):
             continue

@@ -725,10 +725,11 @@ def _place(pd, seed, n_seg, s_a=0.0, s_b=None, limit_exits=None, singular=(False
     return _with_meeting(s_b, sorted(nodes))
 
 
-def growth(pd, seed):
+def growth(pd, guess):
     """
-    (s, E): E(s) = integral of lambda dt from 0 along the seed's motion, on a grid 8 times
-    pd's: the e-folds by which a perturbation of the costates grows on an interior arc.
+    (s, E): E(s) = integral of lambda dt from 0 along the grid motion guess (a seed's, or
+    the TOPP-RA motion), on a grid 8 times pd's: the e-folds by which a perturbation of
+    the costates grows on an interior arc.
 
     At a fixed s, the interior law u = -(m.(b x + g) + lam2 / (2 eps^2)) / |m|^2 makes
     (sd, lam2) a Hamiltonian pair whose linearisation has eigenvalues +-lambda,
@@ -739,8 +740,8 @@ def growth(pd, seed):
     """
     t = (np.arange(8) + 0.5) / 8.0
     s = (pd.s[:-1, None] + np.diff(pd.s)[:, None] * t).ravel()     # midpoints of the grid
-    # the seed's own motion: x = sd^2 linear, u = x' / 2 constant on its intervals
-    gs, gx = seed.guess.s, seed.guess.x
+    # the grid motion itself: x = sd^2 linear, u = x' / 2 constant on its intervals
+    gs, gx = guess.s, guess.x
     k = np.clip(np.searchsorted(gs, s) - 1, 0, len(gs) - 2)
     u = 0.5 * (gx[k + 1] - gx[k]) / (gs[k + 1] - gs[k])
     x = np.maximum(gx[k] + 2.0 * u * (s - gs[k]), 1e-300)
@@ -755,7 +756,7 @@ def growth(pd, seed):
 def _steadying(pd, seed, pos):
     """Junctions to add between the sorted positions pos so that no segment spans more
     than MAX_GROWTH e-folds of growth(pd, seed), at equal fractions of it."""
-    s, E = growth(pd, seed)
+    s, E = growth(pd, seed.guess)
     e = np.interp(pos, s, E)
     extra = []
     for ea, eb in zip(e[:-1], e[1:]):

@@ -416,6 +416,44 @@ def test_a_cut_the_optimum_does_not_pass_is_dropped(panda):
     assert abs(J / limit - 1) < 2e-6, (J, costs, limit)
 
 
+def test_a_piece_between_unchanged_cuts_is_solved_once(panda, monkeypatch):
+    """
+    The Panda's 20-waypoint walk (seed 0) at eps^2 = 1e-4 is cut at singular points, and
+    some cuts are dropped or changed on the way, each time solving the path again: a
+    piece between the same two cuts is then the same problem, taken from the earlier
+    solve, not solved again. The plan is the same, bit for bit, as the one that solves
+    every piece anew each time, with fewer pieces solved.
+    """
+    names = panda.joint_names[:7]
+    w = random_walk_waypoints(panda, names, 20, seed=0)
+    solved, rounds = [], []
+    piece, solve_cut = multiple._piece, multiple._solve_cut
+
+    def counted(*a):
+        solved.append((a[10], a[11], tuple(a[3]), a[5]))     # start, end, arcs, segments
+        return piece(*a)
+
+    def round_(*a):
+        rounds.append(len(a[9]))
+        return solve_cut(*a)
+
+    monkeypatch.setattr(multiple, '_piece', counted)
+    monkeypatch.setattr(multiple, '_solve_cut', round_)
+    r = Planner(panda).plan(names, w, 1e-4 ** 0.5, 'pmp')
+    assert r.success and r.method == 'pmp', r.message
+    assert len(rounds) > 1 and 'singular points' in r.diagnostics['shooting'], rounds
+    assert len(set(solved)) == len(solved)
+    once = len(solved)
+    solved.clear()
+    # every round with pieces of its own
+    monkeypatch.setattr(multiple, '_solve_cut', lambda *a: round_(*a[:-1], {}))
+    again = Planner(panda).plan(names, w, 1e-4 ** 0.5, 'pmp')
+    assert len(solved) > once
+    assert (again.cost, again.motion_time) == (r.cost, r.motion_time)
+    np.testing.assert_array_equal(again.trajectory.q, r.trajectory.q)
+    np.testing.assert_array_equal(again.trajectory.tau, r.trajectory.tau)
+
+
 def test_an_end_segment_on_a_torque_limit_leaves_its_lam1_to_newton(ur5, monkeypatch):
     """
     At eps^2 = 1e-5 the UR5's 5-waypoint sine path ends on a torque limit: the segment

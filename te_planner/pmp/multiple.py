@@ -1178,10 +1178,11 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     runs = torque_runs(pd, guess) if torque else None
     if torque and not runs:
         raise PmpFailure('the seed has no torque-limit arcs')
+    pieces = {}     # the pieces solved so far, for the solves after a cut is dropped
     while True:
         try:
             return _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
-                              singular, runs)
+                              singular, runs, pieces)
         except _NotThrough as exc:
             touch = singular[exc.index][3] < 0
             del singular[exc.index]
@@ -1221,8 +1222,13 @@ class _NotThrough(PmpFailure):
 
 
 def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine, singular,
-               runs=None):
-    """solve, cut at every point of singular."""
+               runs=None, pieces=None):
+    """solve, cut at every point of singular. pieces: a dict of the pieces solved before
+    (answers and failures) by their ends, arcs and segments, filled in: a piece between
+    the same two cuts is the same problem after another cut is dropped or changed (the
+    TIAGo's 40-waypoint walk, seed 1, at eps^2 = 1e-2 solved each of its pieces three
+    times)."""
+    pieces = {} if pieces is None else pieces
     h = float(np.max(np.diff(guess.s)))
     T = guess.duration
     # the pieces end and start SINGULAR_OFFSET (of the path's length) before and after each
@@ -1237,10 +1243,17 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
         n_piece = n_seg if not singular else max(8, int(round(n_seg * np.ptp(
             np.interp([s_a, s_b], guess.s, guess.t)) / T)))
         piece = [(max(a, s_a), min(b, s_b), j) for a, b, j in arcs if a < s_b and b > s_a]
+        key = (start, end, tuple(piece), n_piece)
+        if key not in pieces:
+            try:
+                pieces[key] = _piece(pd, eps2, guess, piece, h, n_piece, n_steps, deadline,
+                                     tol, max_refine, start, end, runs)
+            except PmpFailure as exc:
+                pieces[key] = exc
         try:
-            prob, Z, out, pmerit, warm, pparts, phmax = _piece(
-                pd, eps2, guess, piece, h, n_piece, n_steps, deadline, tol, max_refine, start,
-                end, runs)
+            if isinstance(pieces[key], PmpFailure):
+                raise pieces[key]
+            prob, Z, out, pmerit, warm, pparts, phmax = pieces[key]
         except PmpFailure as exc:
             # where the seed does not ride the limit on a side of a point, the piece starts or
             # ends at the point itself; the optimum may still ride it there, for less than a

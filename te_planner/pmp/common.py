@@ -319,6 +319,15 @@ def boundary(pd, joint, s):
     return K.boundary(pd.s, pd.coef, pd.velocity_state(), int(joint), float(s))
 
 
+def boundaries(pd, joint, s):
+    """boundary() at each of the path parameters s (K,): (V_j, dV_j/ds), each (K,)."""
+    n, j = pd.n, int(joint)
+    dq, ddq = (pd._splines(s, slice(c * n + j, c * n + j + 1))[0][:, 0] for c in (3, 4))
+    v = pd.velocity_state()[j]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return v / np.abs(dq), -v * np.where(dq > 0.0, 1.0, -1.0) * ddq / (dq * dq)
+
+
 def pd_dq(pd, s, order=1):
     """q'(s) (order 1) or q''(s) (order 2), (K, n), from the path-dynamics splines (exact:
     q' is quadratic per segment)."""

@@ -47,7 +47,7 @@ from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from . import kernel as K
 from .common import (PmpFailure, PmpSolution, PlanningTimeout, ShotMotion, between_nodes,
-                     initial_costate, integrate, join, recorded, shot_motion,
+                     boundaries, initial_costate, integrate, join, recorded, shot_motion,
                      velocity_excesses)
 
 FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
@@ -974,7 +974,7 @@ def _corner_margin(prob, j_a, j_b, s_x, far, close=False):
     else:
         at = s_x + (far - s_x) * np.arange(1, n + 1) / n
     out = prob.exit_chain(j_a, s_x, lam2, at)
-    Vb = np.array([K.boundary(pd.s, pd.coef, prob.vst, j_b, x)[0] for x in at])
+    Vb = boundaries(pd, j_b, at)[0]
     margin = np.where(prob.reached(out), out[:, 2] / Vb - 1.0, np.nan)
     if close:
         rest = (out[:, 0] == K.STOPPED) & np.all(np.isfinite(out), axis=1)
@@ -1666,9 +1666,7 @@ def _check_multiplier(pd, eps2, y, joint, u_scale):
     """Riding a velocity boundary needs the interior control at or above the boundary's."""
     s, sd = y[:, 0], y[:, 1]
     u_int = interior_control(pd, eps2, s, sd, y[:, 3])
-    vst = pd.velocity_state()
-    dq = np.array([K.boundary(pd.s, pd.coef, vst, joint, x)[1] for x in s])
-    low = u_int - dq * sd
+    low = u_int - boundaries(pd, joint, s)[1] * sd
     if np.min(low) < -1e-6 * u_scale:
         k = int(np.argmin(low))
         raise PmpFailure(f'the velocity boundary arc of joint {joint} has a negative multiplier '

@@ -308,9 +308,11 @@ def test_segments_shot_in_one_parallel_call_equal_each_shot_alone(arm):
     """
     kernel.segments shoots the segments of one residual in parallel (numba prange): each
     arrival row must be the one that segment gives when shot alone (no state shared
-    between the iterations), bit for bit, forward and backward, in both modes. The
-    built-in arm's 30-waypoint random walk at eps = 0.1, from its seed's junctions. (The
-    suite runs it on one thread, conftest; with NUMBA_NUM_THREADS unset, on all cores.)
+    between the iterations), bit for bit, forward and backward, in both modes; and
+    kernel.record_segments, which records them in parallel once converged, each segment's
+    nodes and end as one recorded shot of it alone. The built-in arm's 30-waypoint random
+    walk at eps = 0.1, from its seed's junctions. (The suite runs it on one thread,
+    conftest; with NUMBA_NUM_THREADS unset, on all cores.)
     """
     from te_planner.grid_ipm import solve_on_nodes
     from te_planner.pmp.common import seed_arcs
@@ -331,6 +333,25 @@ def test_segments_shot_in_one_parallel_call_equal_each_shot_alone(arm):
                                 for i in range(prob.M)])
         np.testing.assert_array_equal(together, alone)
         assert np.sum(prob.reached(together)) > 0.9 * prob.M
+    # recorded in one parallel call (kernel.record_segments), each segment's nodes are the
+    # ones one compiled shot of it alone records (common.integrate), and end where it ends
+    from te_planner.pmp import kernel as K
+    from te_planner.pmp.common import integrate, recorded
+    strict = prob.shoot(arrays, soft=False, nodes=True)
+    np.testing.assert_array_equal(strict[:, :6], prob.shoot(arrays, soft=False))
+    ok = np.flatnonzero(prob.reached(strict))
+    sub = tuple(a[ok] for a in arrays)
+    recs, ends = prob.record(sub, strict[ok, 6].astype(np.int64))
+    for k, i in enumerate(ok):
+        kind, back, joint, s0, a, lam2, lam1, target = (x[i] for x in arrays)
+        p = prob.rpd if back else pd
+        v, ss, sd, l1, l2 = K.segment_start(p.s, p.coef, p.tau_lo, p.tau_hi, prob.vst, eps2,
+                                            kind, joint, s0, a, lam2, lam1, False)
+        res, rec = integrate(p, eps2, target, (ss, sd, l1, l2), prob.dt, prob.max_steps, None,
+                             True, v)
+        np.testing.assert_array_equal(ends[k], list(res) + [ss, l2])
+        for got, want in zip(recs[k], recorded(res, rec)):
+            np.testing.assert_array_equal(got, want)
 
 
 def test_motion_between_nodes_without_velocity_limits(arm):

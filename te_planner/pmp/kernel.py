@@ -29,9 +29,10 @@ te_planner.pmp strings such arcs together (tangential entries, a costate
 jump at each entry).
 
 Everything here is called from the other modules of te_planner.pmp; nothing here
-allocates per step. The batches (segments: the segments of one residual; dense: the
-sample times of a motion) run in parallel over numba's threads (one per core by default,
-NUMBA_NUM_THREADS), each item exactly as it would run alone. Division follows numpy
+allocates per step. The batches (segments: the segments of one residual; record_segments:
+the same recorded; dense: the sample times of a motion) run in parallel over numba's
+threads (one per core by default, NUMBA_NUM_THREADS), each item exactly as it would run
+alone. Division follows numpy
 (error_model='numpy': inf or nan, no exception): every caller checks its results for
 finite values.
 """
@@ -771,7 +772,8 @@ def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps
     lam1[i]; on the reversed path where backward[i]) and runs to target[i] (on the
     reversed path: its own s), in mode SOFT if soft. out[i] = (status, s_end, sd_end,
     u_end, lam1_end, lam2_end): the kernel's end state, u and lam2 in the forward path's
-    convention for backward segments.
+    convention for backward segments; and where out has a seventh column, the shot's
+    node count (record_segments' sizes).
     """
     for i in prange(kind.shape[0]):
         dummy_t = np.empty(1)
@@ -793,6 +795,46 @@ def segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps
         out[i, 3] = sign * u_end
         out[i, 4] = l1e
         out[i, 5] = sign * l2e
+        if out.shape[1] > 6:
+            out[i, 6] = res[1]
+
+
+@njit(cache=True, error_model='numpy', parallel=True)
+def record_segments(grid, coef, breaks, rgrid, rcoef, rbreaks, tau_lo, tau_hi, vst, eps2,
+                    kind, backward, joint, s0, a, lam2, lam1, target, dt, nodes, offsets,
+                    rec_t, rec_y, rec_dy, rec_u, rec_arc, rec_H, out):
+    """
+    The segments of segments() (soft = False) shot again, recorded, in parallel: segment
+    i's nodes in rows offsets[i]: offsets[i] + out[i, 1] of the rec_* arrays, its shot
+    limited to nodes[i] steps (its node count in segments(), so that its offsets[i+1] -
+    offsets[i] >= nodes[i] + 2 rows hold it whatever happens: a shot stores at most
+    max_steps + 2 nodes). out[i] = (the kernel's 10 results, in the segment's own
+    convention, then its start's s and lam2).
+    """
+    for i in prange(kind.shape[0]):
+        if backward[i]:
+            g, c, br = rgrid, rcoef, rbreaks
+        else:
+            g, c, br = grid, coef, breaks
+        v, ss, sd, l1, l2 = segment_start(g, c, tau_lo, tau_hi, vst, eps2, kind[i], joint[i],
+                                          s0[i], a[i], lam2[i], lam1[i], False)
+        o, e = offsets[i], offsets[i + 1]
+        res = shoot(g, c, tau_lo, tau_hi, v, eps2, target[i], br, ss, sd, l1, l2, dt,
+                    nodes[i], True, rec_t[o:e], rec_y[o:e], rec_dy[o:e], rec_u[o:e],
+                    rec_arc[o:e], rec_H[o:e])
+        status, n_nodes, t_end, s_end, sd_end, u_end, E, hmax, l1e, l2e = res
+        out[i, 0] = status
+        out[i, 1] = n_nodes
+        out[i, 2] = t_end
+        out[i, 3] = s_end
+        out[i, 4] = sd_end
+        out[i, 5] = u_end
+        out[i, 6] = E
+        out[i, 7] = hmax
+        out[i, 8] = l1e
+        out[i, 9] = l2e
+        out[i, 10] = ss
+        out[i, 11] = l2
 
 
 @njit(cache=True, error_model='numpy')

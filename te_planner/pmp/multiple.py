@@ -47,8 +47,7 @@ from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from . import kernel as K
 from .common import (PmpFailure, PmpSolution, PlanningTimeout, ShotMotion, between_nodes,
-                     boundaries, initial_costate, integrate, join, recorded, shot_motion,
-                     velocity_excesses)
+                     boundaries, initial_costate, join, shot_motion, velocity_excesses)
 
 FIXED, ENTRY, BOUNDARY, EXIT = 'fixed', 'entry', 'boundary', 'exit'
 # a fixed junction inside a torque-limit arc of the seed: its segment is forced onto the
@@ -245,16 +244,36 @@ class _Problem:
         target[M - 1] = L - self.nodes[-1][0]
         return kind, back, joint, s0, a, lam2, lam1, target
 
-    def shoot(self, arrays, soft=True):
-        """Arrival rows (status, s, sd, u, lam1, lam2) of the segments given by arrays."""
+    def shoot(self, arrays, soft=True, nodes=False):
+        """Arrival rows (status, s, sd, u, lam1, lam2) of the segments given by arrays; with
+        nodes, each shot's node count as a seventh column."""
         if self.deadline is not None and time.monotonic() > self.deadline:
             raise PlanningTimeout('planning_timeout reached during multiple shooting')
-        out = np.empty((len(arrays[0]), 6))
+        out = np.empty((len(arrays[0]), 7 if nodes else 6))
         pd, rpd = self.pd, self.rpd
         K.segments(pd.s, pd.coef, pd.breaks, rpd.s, rpd.coef, rpd.breaks, pd.tau_lo, pd.tau_hi,
                    self.vst, self.eps2, *arrays, self.dt, self.max_steps, soft, out)
         self.shots += len(out)
         return out
+
+    def record(self, arrays, nodes):
+        """The segments of arrays shot again (not SOFT), recorded (kernel.record_segments;
+        nodes: their node counts in shoot(arrays, soft=False, nodes=True)): ([(t, y, dy, u,
+        arc, H)] of each, views of one allocation; the kernel's end rows). Not counted in
+        shots: the same shots again."""
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise PlanningTimeout('planning_timeout reached during multiple shooting')
+        offsets = np.concatenate([[0], np.cumsum(nodes + 2)])
+        size = int(offsets[-1])
+        rec = (np.empty(size), np.empty((size, 5)), np.empty((size, 5)), np.empty(size),
+               np.empty(size, dtype=np.int64), np.empty(size))
+        ends = np.empty((len(nodes), 12))
+        pd, rpd = self.pd, self.rpd
+        K.record_segments(pd.s, pd.coef, pd.breaks, rpd.s, rpd.coef, rpd.breaks, pd.tau_lo,
+                          pd.tau_hi, self.vst, self.eps2, *arrays, self.dt, nodes, offsets,
+                          *rec, ends)
+        n = ends[:, 1].astype(np.int64)
+        return [tuple(r[o:o + k] for r in rec) for o, k in zip(offsets[:-1], n)], ends
 
     def exit_chain(self, joint, s_x, lam2, targets):
         """Arrival rows of the motion leaving joint's boundary at s_x (costate lam2) at each
@@ -1598,23 +1617,23 @@ def _strict_parts(prob, Z, out, u_scale):
     The recorded segments of the converged Z, once its shots hold without SOFT mode, their
     multipliers checked: (parts for common.join, max |H|).
     """
-    strict = prob.shoot(prob.arrays(Z), soft=False)
-    bad = ~prob.reached(strict) | ~np.all(np.isclose(strict, out, rtol=1e-7, atol=0), axis=1)
-    if np.any(bad):
-        raise _Inadmissible(np.flatnonzero(bad), _above_curve(prob, strict))
-    pd, eps2 = prob.pd, prob.eps2
     arrays = prob.arrays(Z)
+    strict = prob.shoot(arrays, soft=False, nodes=True)
+    bad = (~prob.reached(strict)
+           | ~np.all(np.isclose(strict[:, :6], out, rtol=1e-7, atol=0), axis=1))
+    if np.any(bad):
+        raise _Inadmissible(np.flatnonzero(bad), _above_curve(prob, strict[:, :6]))
+    pd, eps2 = prob.pd, prob.eps2
+    recs, ends = prob.record(arrays, strict[:, 6].astype(np.int64))
     # a forced segment with a negative multiplier first (it is solved again unforced),
     # then the first other failure
     parts, hmax, negative, failure = [], 0.0, [], None
     for i in range(prob.M):
-        kind, back, joint, s0, a, lam2, lam1, target = (x[i] for x in arrays)
-        p = prob.rpd if back else pd
-        v, ss, sd, l1, l2 = K.segment_start(p.s, p.coef, p.tau_lo, p.tau_hi, prob.vst, eps2,
-                                            kind, joint, s0, a, lam2, lam1, False)
-        res, rec = integrate(p, eps2, target, (ss, sd, l1, l2), prob.dt, prob.max_steps, None,
-                             True, v)
-        t, y, dy, u, arc, H = recorded(res, rec)
+        kind, back, joint = arrays[0][i], arrays[1][i], arrays[2][i]
+        res, ss, l2 = ends[i, :10], ends[i, 10], ends[i, 11]
+        if res[0] != strict[i, 0] or res[1] != strict[i, 6]:
+            raise PmpFailure(f'the recorded shot of segment {i} is not the one shot before it')
+        t, y, dy, u, arc, H = recs[i]
         hmax = max(hmax, float(np.max(np.abs(H))))
         if kind in (K.SEG_ENTRY, K.SEG_BOUNDARY) and failure is None:
             try:

@@ -454,6 +454,30 @@ def test_a_piece_between_unchanged_cuts_is_solved_once(panda, monkeypatch):
     np.testing.assert_array_equal(again.trajectory.tau, r.trajectory.tau)
 
 
+def test_a_coarse_pass_stalled_on_its_noise_hands_over_to_the_fine_pass(monkeypatch):
+    """
+    The Baxter's left arm, a 4-waypoint walk (seed 1) at eps^2 = 1e-5: the coarse pass of
+    multiple shooting (4x the fine pass's steps) on a piece cut at a touch point stalls at
+    17 times the tolerance, on the noise of its steps, whose RK4 error is up to 4^4 times the fine pass's; below
+    COARSE_NOISE times the tolerance it hands its iterate over to the fine pass, which
+    converges. pmp answers within 1e-5 of the converged direct optimum, its samples' cost
+    the reported one; where the coarse pass must reach the tolerance itself, every rung
+    fails and direct answers.
+    """
+    baxter = RobotModel.from_urdf_file(example_robot_urdf('baxter_description/urdf/baxter.urdf'))
+    names = ['left_s0', 'left_s1', 'left_e0', 'left_e1', 'left_w0', 'left_w1', 'left_w2']
+    w = random_walk_waypoints(baxter, names, 4, seed=1)
+    settings = PlannerSettings(sample_period=0.001)
+    r = Planner(baxter).plan(names, w, 1e-5 ** 0.5, 'pmp', settings)
+    assert r.success and r.method == 'pmp', r.message
+    assert r.diagnostics['sample_check'].cost_error < 1e-5
+    costs, limit, _ = direct_converged(baxter.subset(names), w, 1e-5, (1000, 2000, 4000))
+    assert np.all(costs > r.cost) and abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)
+    monkeypatch.setattr(multiple, 'COARSE_NOISE', 1.0)
+    again = Planner(baxter).plan(names, w, 1e-5 ** 0.5, 'pmp', settings)
+    assert again.success and again.method == 'direct', again.message
+
+
 def test_an_end_segment_on_a_torque_limit_leaves_its_lam1_to_newton(ur5, monkeypatch):
     """
     At eps^2 = 1e-5 the UR5's 5-waypoint sine path ends on a torque limit: the segment

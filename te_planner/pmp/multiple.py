@@ -62,6 +62,7 @@ _KIND = {FIXED: K.SEG_FIXED, TORQUE_HI: K.SEG_TORQUE_HI, TORQUE_LO: K.SEG_TORQUE
          EXIT_HI: K.SEG_EXIT, EXIT_LO: K.SEG_EXIT}
 _FD_STEP = 1e-7           # finite-difference step, relative to each unknown's scale
 _ON_BOUNDARY = 1e-4       # a forced segment arriving further off its boundary was pushed off
+COARSE_NOISE = 4.0 ** 4   # the coarse pass's noise floor against the fine one's (4x dt, RK4)
 MAX_GROWTH = 2.0          # e-folds of growth() a segment may span (a factor of 7.4)
 DROP_ROOM = 0.25          # see _newton
 END_GRADING = (0.5, 0.25, 0.125)   # junctions at these fractions of the last segment's
@@ -1519,13 +1520,14 @@ def _solve_arcs(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine
             raise PmpFailure(f'segments of the seed still fail after {max_refine} refinements')
         refined += 1
         nodes = _split(seed, nodes, np.flatnonzero(~ok), s_a, s_b)
-    # the coarse pass starts the fine one: where its Newton stalls below tol (on the
-    # noise of its coarser steps: the UR5's 1000-waypoint sine path at 1e-3, 6e-8 against
-    # its 1e-8), the fine pass goes on from there; it stops the same way on its own steps'
-    # noise (the built-in arm's 0.02 rad 200-waypoint walk at eps^2 = 0.1: 2.2e-7 after two
-    # steps, where eight more Jacobians went on to 1.03e-7)
+    # the coarse pass starts the fine one: where its Newton stalls below COARSE_NOISE tol
+    # (on the noise of its coarser steps: the UR5's 1000-waypoint sine path at 1e-3, 6e-8
+    # against its 1e-8; a piece of the Baxter's 4-waypoint walk, seed 1, at 1e-5, 1.7e-5),
+    # the fine pass goes on from there; it stops the same way on its own steps' noise
+    # below tol (the built-in arm's 0.02 rad 200-waypoint walk at eps^2 = 0.1: 2.2e-7 after
+    # two steps, where eight more Jacobians went on to 1.03e-7)
     prob, Z, zscale, rscale, J, out, _ = _newton(prob, Z, zscale, rscale, 1e-2 * tol,
-                                                 stall=tol)
+                                                 stall=COARSE_NOISE * tol)
     prob.dt = T / n_steps
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol, J=J,
                                                      stall=tol)

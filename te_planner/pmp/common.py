@@ -321,8 +321,8 @@ def boundary(pd, joint, s):
 
 def boundaries(pd, joint, s):
     """boundary() at each of the path parameters s (K,): (V_j, dV_j/ds), each (K,)."""
-    n, j = pd.n, int(joint)
-    dq, ddq = (pd._splines(s, slice(c * n + j, c * n + j + 1))[0][:, 0] for c in (3, 4))
+    j = int(joint)
+    dq, ddq = pd_dq(pd, s, 1)[:, j], pd_dq(pd, s, 2)[:, j]
     v = pd.velocity_state()[j]
     with np.errstate(divide='ignore', invalid='ignore'):
         return v / np.abs(dq), -v * np.where(dq > 0.0, 1.0, -1.0) * ddq / (dq * dq)

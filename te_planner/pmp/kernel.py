@@ -32,9 +32,8 @@ Everything here is called from the other modules of te_planner.pmp; nothing here
 allocates per step. The batches (segments: the segments of one residual; record_segments:
 the same recorded; dense: the sample times of a motion) run in parallel over numba's
 threads (one per core by default, NUMBA_NUM_THREADS), each item exactly as it would run
-alone. Division follows numpy
-(error_model='numpy': inf or nan, no exception): every caller checks its results for
-finite values.
+alone. Division follows numpy (error_model='numpy': inf or nan, no exception): every
+caller checks its results for finite values.
 """
 
 import numpy as np

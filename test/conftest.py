@@ -86,6 +86,28 @@ def direct_converged(model, waypoints, eps2, grids=(200, 400, 800), weights=None
     """
     path = JointPath(waypoints)
     J = np.array([direct_cost(model, path, eps2, n, weights, exact_limits) for n in grids])
+    return _richardson(J)
+
+
+def direct_converged_fine(model, waypoints, eps2, grids=(8000, 16000, 32000)):
+    """
+    direct_converged on grids too fine for the conic solver (which stops with
+    InsufficientProgress at 16,000 intervals on the built-in arm's 100-waypoint walk):
+    the banded interior-point method (grid_ipm, the seeds' solver: the same discretisation,
+    limits at the grid points), uniform grids.
+    """
+    from te_planner.grid_ipm import solve_on_nodes
+    path = JointPath(waypoints)
+    J = []
+    for n in grids:
+        pd = compute_path_dynamics(model, path, path.grid(n, per_turn=0))
+        motion = solve_on_nodes(pd, eps2 ** 0.5, conic=False)
+        J.append(motion.duration + eps2 * motion.energy(pd))
+    return _richardson(np.array(J))
+
+
+def _richardson(J):
+    """(J, the Richardson limit of its last three, the observed order)."""
     d1, d2 = J[0] - J[1], J[1] - J[2]
     # from above (torque limits only) or from below (velocity limits, held at the grid
     # nodes only): the observed order either way

@@ -8,6 +8,7 @@ principle. One module per strategy, one list that tries them in turn:
 - :mod:`.single`: single shooting on lam1(0), and the paper's continuation in eps;
 - :mod:`.multiple`: multiple shooting from a coarse direct solution, with its velocity
   boundary arcs;
+- :mod:`.pieces`: multiple shooting in pieces on long paths, Newton on the cuts' speeds;
 - :mod:`.phases`: velocity boundary arcs joined phase by phase;
 - :mod:`.ladder`: the rungs and the order they are tried in (:func:`solve`);
 - :mod:`.common`: the solution, the motion, one shot and the shared checks;

@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 
 from ..path import turning_length_of
-from . import multiple, phases, single
+from . import multiple, phases, pieces, single
 from .common import PmpFailure, free_time_guess, seed_arcs, velocity_excess
 
 SEED_INTERVALS = 150   # intervals of the coarse direct solution that seeds multiple shooting
@@ -77,14 +77,25 @@ class Problem:
         self._seed[intervals] = guess, seed_arcs(self.pd, guess)
 
     @cached_property
+    def growth(self):
+        """The costate growth along the TOPP-RA motion (multiple.growth), in e-folds; 0
+        without it. A random walk's sharp turns make it large (the built-in arm's
+        5-waypoint walk of 0.3 rad steps: 42 e-folds; its 200-waypoint walk: 2,700), a
+        smooth path does not (the built-in arm's s-curve: 4-5)."""
+        if self.profile is None:
+            return 0.0
+        return float(multiple.growth(self.pd, self.profile)[1][-1])
+
+    @property
     def steerable_alone(self):
         """Whether one shot over the whole path (single shooting) can be steered: the
-        costate growth along the TOPP-RA motion is at most ALONE_GROWTH e-folds. A random
-        walk's sharp turns exceed it many times over (the built-in arm's 5-waypoint walk
-        of 0.3 rad steps: 42 e-folds; its 200-waypoint walk: 2,700), a smooth path does
-        not (the built-in arm's s-curve: 4-5)."""
-        return (self.profile is None
-                or bool(multiple.growth(self.pd, self.profile)[1][-1] <= ALONE_GROWTH))
+        costate growth is at most ALONE_GROWTH e-folds."""
+        return self.growth <= ALONE_GROWTH
+
+    @property
+    def long(self):
+        """Whether the path is long enough to be solved in pieces (pieces.PIECE_GROWTH)."""
+        return self.growth > pieces.PIECE_GROWTH
 
     @property
     def t_guess(self):
@@ -151,17 +162,26 @@ def _finer(p):
     return _from_seed(p, *p.seed(FINE_SEED_INTERVALS))
 
 
+def _in_pieces(p, key=SEED_INTERVALS):
+    guess, arcs = p.seed(key)
+    return pieces.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
+                        singular=multiple.singular_points(p.pd, guess))
+
+
 def from_direct(problem, motion):
     """
     Multiple shooting from ``motion``, a direct solution on the whole grid of problem.pd
     (where every rung failed; the planner's has the limits at the grid points only), with
-    the shared check; where that fails, once more with the fixed junctions inside its
-    torque-limit arcs forced onto them (multiple.solve, torque); PmpFailure if both fail.
+    the shared check; where that fails, on a long path (Problem.long) in pieces; then once
+    more with the fixed junctions inside its torque-limit arcs forced onto them
+    (multiple.solve, torque); PmpFailure if all fail.
     """
     problem.use_seed(motion, 'direct')
     return solve(problem, (Rung('multiple shooting from the direct solution',
                                 lambda p: _from_seed(p, *p.seed('direct')),
                                 lambda p: True),
+                           Rung('the same in pieces', lambda p: _in_pieces(p, 'direct'),
+                                lambda p: p.long),
                            Rung('the same with its torque-limit arcs forced',
                                 lambda p: _from_seed(p, *p.seed('direct'), torque=True),
                                 lambda p: True)))
@@ -210,13 +230,15 @@ class Rung:
 
 # the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
 # shooting from a coarse direct seed, with the seed's velocity arcs and cut at the singular
-# points it passes; the same from a finer seed; velocity arcs phase by phase; the paper's
+# points it passes; the same from a finer seed; on a long path, the same in pieces whose
+# ends' speeds Newton finds (pieces); velocity arcs phase by phase; the paper's
 # continuation in eps. (Where all fail, the planner shoots once more from its direct answer:
 # from_direct.)
 RUNGS = (
     Rung('single shooting', _single, lambda p: not p.velocity_limited, alone=True),
     Rung('multiple shooting', _multiple, lambda p: True),
     Rung('multiple shooting on a finer seed', _finer, lambda p: True),
+    Rung('the same in pieces', lambda p: _in_pieces(p, FINE_SEED_INTERVALS), lambda p: p.long),
     Rung('velocity arcs phase by phase', _phases, lambda p: p.velocity_limited),
     Rung('continuation', _continuation, lambda p: not p.velocity_limited, alone=True),
 )

@@ -1183,17 +1183,7 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
     convergence each forced segment's multiplier is checked (the interior control beyond
     the bound); where it is not, that segment is solved again unforced.
     """
-    # a touch of the seed (an arc of one node) is where a short ride of the limit is, shorter
-    # than the seed resolves, or none: it starts as an arc of half a seed interval either
-    # side (_new_arc), so that it is not solved once without it first (a solve that breaks
-    # the limit there, after which _piece adds the arc); where the optimum does not ride
-    # it, Newton takes its entry and exit to each other and removes them (_descent)
-    h = float(np.max(np.diff(guess.s)))
-    ridden = [(a, b, j) for a, b, j in arcs if b > a]
-    for a, b, j in arcs:
-        if b == a:
-            ridden.append(_new_arc(ridden, a, j, 0.5 * h))
-    arcs = _merged(ridden)
+    arcs = solved_arcs(guess, arcs)
     singular = list(singular)
     runs = torque_runs(pd, guess) if torque else None
     if torque and not runs:
@@ -1221,6 +1211,38 @@ def solve(pd, eps2, guess, arcs, n_seg=64, n_steps=2000, deadline=None, tol=1e-6
             point = list(singular[exc.index])
             point[5 if exc.after else 4] = True
             singular[exc.index] = tuple(point)
+
+
+def solved_arcs(guess, arcs):
+    """The velocity arcs of the seed guess as the pieces start from them: a touch of the
+    seed (an arc of one node) is where a short ride of the limit is, shorter than the seed
+    resolves, or none: it starts as an arc of half a seed interval either side (_new_arc),
+    so that it is not solved once without it first (a solve that breaks the limit there,
+    after which _piece adds the arc); where the optimum does not ride it, Newton takes its
+    entry and exit to each other and removes them (_descent). Sorted, overlaps merged."""
+    h = float(np.max(np.diff(guess.s)))
+    ridden = [(a, b, j) for a, b, j in arcs if b > a]
+    for a, b, j in arcs:
+        if b == a:
+            ridden.append(_new_arc(ridden, a, j, 0.5 * h))
+    return _merged(ridden)
+
+
+def passes_through(point, left, left_arc, right, right_arc):
+    """
+    Whether the optimum passes the singular point (singular_points) as the pieces either
+    side of it do, from their costates lam2 left (arriving) and right (leaving) and their
+    arcs there. The costate jump through the point, lam2 before - lam2 after, is >= 0 where
+    the optimum is as fast as it can be there (a higher speed would lower the cost), as at
+    the entry of a velocity boundary; and it passes the point on the singular slope only
+    where it rides the torque limit next to it on one side at least: with interior arcs on
+    both sides the pieces' ends on the slope are two more constraints, and the jump their
+    sum (the built-in arm's 60-waypoint walk, seed 1, at eps = 0.1 was planned through such
+    a cut 1.1e-3 above the optimum, which passes below the point).
+    """
+    if left - right < -1e-9 * (abs(left) + abs(right)):
+        return False
+    return point[3] < 0 or left_arc in (K.UPPER, K.LOWER) or right_arc in (K.UPPER, K.LOWER)
 
 
 class _AtPoint(PmpFailure):
@@ -1285,18 +1307,7 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
                 raise _AtPoint(k, False, str(exc)) from None
             raise
         if k:
-            # the costate jump through the point, lam2 before - lam2 after, is >= 0 where the
-            # optimum is as fast as it can be there (a higher speed would lower the cost), as
-            # at the entry of a velocity boundary
-            if left - Z[0] < -1e-9 * (abs(left) + abs(Z[0])):
-                raise _NotThrough(k - 1)
-            # and it passes the point on the singular slope only where it rides the torque
-            # limit next to it on one side at least: with interior arcs on both sides the
-            # pieces' ends on the slope are two more constraints, and the jump their sum
-            # (the built-in arm's 60-waypoint walk, seed 1, at eps = 0.1 was planned through
-            # such a cut 1.1e-3 above the optimum, which passes below the point)
-            if (singular[k - 1][3] >= 0 and left_arc not in (K.UPPER, K.LOWER)
-                    and pparts[0][4][0] not in (K.UPPER, K.LOWER)):
+            if not passes_through(singular[k - 1], left, left_arc, Z[0], pparts[0][4][0]):
                 raise _NotThrough(k - 1)
             if start[0] > sides[k - 1][0]:
                 parts.append(_bridge(pd, eps2, singular[k - 1], sides[k - 1][0], start[0]))
@@ -1404,9 +1415,7 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
             limit_exits.update(exits)
             tried.append(f'{len(exits)} exits onto torque limits')
             continue
-        *nodes, bjoint = join(parts)
-        over = velocity_excesses(pd, between_nodes(ShotMotion(*nodes, pd, eps2, bjoint), pd),
-                                 tol)
+        over = parts_over(pd, eps2, parts, tol)
         if not over:
             return prob, Z, out, merit, warm, parts, hmax
         # the optimum rides limits the seed did not: add those arcs and solve again
@@ -1414,6 +1423,13 @@ def _piece(pd, eps2, guess, arcs, h, n_seg, n_steps, deadline, tol, max_refine, 
             tried.append(f'{joint} at s = {s:.4g}')
             arcs = arcs + [_new_arc(arcs, s, joint, h)]
     raise PmpFailure('no admissible motion after ' + ', '.join(tried))
+
+
+def parts_over(pd, eps2, parts, tol):
+    """Where the motion of the recorded segments parts (for common.join) breaks velocity
+    limits, between its nodes too: velocity_excesses."""
+    *nodes, bjoint = join(parts)
+    return velocity_excesses(pd, between_nodes(ShotMotion(*nodes, pd, eps2, bjoint), pd), tol)
 
 
 def _moved_arcs(prob, Z):
@@ -1568,16 +1584,52 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     (what the time_factor search needs between its plans). PmpFailure where that does not
     converge to an admissible motion; the velocity limits are the caller's to check.
     """
+    return _finish(*again(pd, pd.reversed(), eps2, warm, n_steps, deadline, tol))
+
+
+def again(pd, rpd, eps2, warm, n_steps, deadline, tol, start=None, end=None):
+    """
+    Newton from ``warm`` (a converged Warm) on the same junctions, at eps2 (its unknowns
+    and scales that go with lam2 scaled by eps2 / warm.eps2) and from start to end (a
+    piece's end states, as _Problem's; None: rest): (problem, Z, arrivals, merit, Warm).
+    rpd: pd.reversed(). PmpFailure where Newton does not converge.
+    """
     k = eps2 / warm.eps2
-    prob = _Problem(pd, pd.reversed(), eps2, warm.nodes, warm.T / n_steps, 3 * n_steps + 100,
-                    deadline)
+    prob = _Problem(pd, rpd, eps2, warm.nodes, warm.T / n_steps, 3 * n_steps + 100,
+                    deadline, start, end)
     zscale = np.where(warm.lam2_z, k * warm.zscale, warm.zscale)
     rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
     Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
     prob, Z, zscale, rscale, J, out, merit = _newton(prob, Z, zscale, rscale, 1e-3 * tol,
                                                      J=warm.J, keep_junctions=True, stall=tol)
-    again = replace(warm, Z=Z, J=J, zscale=zscale, rscale=rscale, eps2=eps2)
-    return _finish(prob, Z, out, merit, again)
+    return prob, Z, out, merit, replace(warm, Z=Z, J=J, zscale=zscale, rscale=rscale,
+                                        eps2=eps2)
+
+
+def split_warm(warm, i):
+    """
+    The converged piece warm cut at its fixed junction i (2..M-2, junction i-1 fixed
+    too): (left, right, (s_i, sd_i)), the Warm of the piece up to junction i (its end state
+    there, its meeting at junction i-1) and from it (its start state there, lam2 from
+    junction i's unknown). Both are converged solutions of their pieces up to the
+    difference of the segment from i-1 to i shot backwards instead of forwards.
+    """
+    nodes = warm.nodes
+    if nodes[i - 1][1] != FIXED or nodes[i - 2][1] != FIXED:
+        raise ValueError(f'junctions {i - 1} and {i} of the piece are not both fixed')
+    first = np.cumsum([1] + [1 if kind == BOUNDARY else 2 for _, kind, _ in nodes[:-1]])
+    c_i, c_m = first[i - 1], first[i - 2]          # columns of junctions i and i-1
+    nz = len(warm.Z)
+
+    def cut(cols, rows, nodes_kept):
+        return replace(warm, nodes=nodes_kept, Z=warm.Z[cols], J=None, zscale=warm.zscale[cols],
+                       lam2_z=warm.lam2_z[cols], rscale=warm.rscale[rows],
+                       lam2_r=warm.lam2_r[rows])
+
+    left = cut(np.r_[0:c_m, c_i + 1], np.r_[0:c_m + 1], nodes[:i - 1])
+    after = first[i]             # junction i+1's first column (lam1_T's for the meeting)
+    right = cut(np.r_[c_i + 1, after:nz], np.r_[after - 1:nz], nodes[i:])
+    return left, right, (float(nodes[i - 1][0]), float(warm.Z[c_i]))
 
 
 def _finish(prob, Z, out, merit, warm):

@@ -1,0 +1,176 @@
+"""
+Multiple shooting in pieces (te_planner.pmp.pieces): the path cut at points whose speeds
+Newton finds, each piece solved alone, against the whole-path solve and the planner's
+other answers.
+"""
+
+import numpy as np
+import pytest
+
+from te_planner.grid_ipm import solve_on_nodes
+from te_planner.path import JointPath
+from te_planner.path_dynamics import compute_path_dynamics
+from te_planner.planner import Planner, PlannerSettings
+from te_planner.pmp import multiple, pieces
+from te_planner.pmp.common import seed_arcs
+
+from conftest import direct_converged_fine
+from test_reversal import _check_smooth_samples, _walk
+
+
+def _walk_problem(arm, k, seed, eps):
+    """The path dynamics of the built-in arm's walk on the planner's grid and its direct
+    solution on that whole grid (the seed the planner's last shot starts from)."""
+    path = JointPath(_walk(k, seed))
+    pd = compute_path_dynamics(arm, path, path.grid(1000))
+    return pd, solve_on_nodes(pd, eps, None)
+
+
+@pytest.fixture(scope='module')
+def walk60(arm):
+    """The 60-waypoint walk of seed 1 at eps = 0.1: 794 e-folds of costate growth, which
+    multiple shooting solves whole (431 segments) and pieces cuts into 4."""
+    return _walk_problem(arm, 60, 1, 0.1)
+
+
+def test_pieces_agree_with_the_whole_path_solve(walk60):
+    """Two formulations of one optimum: the whole path's junctions solved at once, and the
+    pieces' speeds at the cuts found by Newton on their total cost, each piece solved
+    alone. The costs agree to 1e-9 (both converge to 1e-6 in lam2, the cost's error is
+    second order in it), and the times at which they pass each point of the path to 1e-6;
+    the pieces' motion is continuous at the cuts."""
+    pd, seed = walk60
+    eps2 = 0.01
+    arcs = seed_arcs(pd, seed)
+    singular = multiple.singular_points(pd, seed)
+    whole = multiple.solve(pd, eps2, seed, arcs, 64, singular=singular)
+    cut = pieces.solve(pd, eps2, seed, arcs, 64, singular=singular)
+    assert cut.method.startswith('multiple shooting in ') and ' pieces (' in cut.method
+    assert int(cut.method.split()[3]) >= 2, cut.method
+    J_whole = whole.duration + eps2 * whole.energy
+    J_cut = cut.duration + eps2 * cut.energy
+    assert abs(J_cut / J_whole - 1) < 1e-9, (J_cut, J_whole)
+    # the time is not stationary at the optimum as the cost is: first order in the lam2
+    # jumps the cuts leave (within 1e-6 of lam2's scale)
+    assert abs(cut.duration / whole.duration - 1) < 1e-6
+    assert cut.residual < 1e-6
+    # the same motion: the time at which it passes each s (smooth where sd rises and falls
+    # steeply at a sharp turn, which interpolating sd between the two node sets is not)
+    s = np.linspace(0.0, pd.length, 2001)
+    t_whole = np.interp(s, whole.motion.y[:, 0], whole.motion.t)
+    t_cut = np.interp(s, cut.motion.y[:, 0], cut.motion.t)
+    assert np.max(np.abs(t_cut - t_whole)) < 1e-6 * whole.duration
+    # time runs forwards through every cut, and the state does not jump at one
+    t, y = cut.motion.t, cut.motion.y
+    assert np.all(np.diff(t) >= 0) and np.all(np.diff(y[:, 0]) >= -1e-12)
+    same_time = np.flatnonzero(np.diff(t) == 0)
+    assert np.max(np.abs(y[same_time + 1, 1] - y[same_time, 1])) < 1e-9 * np.max(y[:, 1])
+
+
+def test_a_piece_cut_at_a_junction_is_its_two_halves(walk60):
+    """multiple.split_warm: a converged piece cut at a fixed junction in its middle gives
+    two converged pieces, from and to that junction's state, whose costs add up to the
+    piece's and whose costates meet there (no jump): Newton on each half starts converged
+    but for the segment before the cut, now shot backwards (RK4's error)."""
+    pd, seed = walk60
+    eps2 = 0.01
+    arcs = multiple.solved_arcs(seed, seed_arcs(pd, seed))
+    solver = pieces._Pieces(pd, eps2, seed, arcs, 64, 2000, None, 1e-6, 6)
+    s_a, s_b = 0.3 * pd.length, 0.6 * pd.length
+    start, end = ((s, float(np.sqrt(np.interp(s, seed.s, seed.x)))) for s in (s_a, s_b))
+    whole = solver.cold(start, end)
+    i = pieces._middle(whole)
+    assert i is not None
+    left, right, mid = multiple.split_warm(whole.warm, i)
+    assert s_a < mid[0] < s_b
+    shots = solver.shots
+    a, b = solver.again(left, start, mid), solver.again(right, mid, end)
+    assert abs((a.cost + b.cost) / whole.cost - 1) < 1e-9, (a.cost, b.cost, whole.cost)
+    ls = multiple.lam2_scale(pd, eps2, float(np.max(np.abs(seed.a))) + 1e-9)
+    assert abs(b.lo - a.hi) < 1e-6 * ls, (a.hi, b.lo, ls)
+    # far fewer shots than the piece's own solve: a Jacobian and a step or two
+    assert solver.shots - shots < 0.5 * shots
+
+
+def test_a_walk_no_whole_path_solve_converges_on_is_planned_in_pieces(arm):
+    """
+    The 100-waypoint walk of seed 3 at eps = 0.1 (1,400 e-folds of costate growth): multiple
+    shooting over the whole path fails from both seeds of the ladder and from the
+    whole-grid direct solution (and direct answered, 1 % above the optimum); in pieces from
+    the finer seed it converges, within 1e-5 of the direct optimum converged on grids of
+    8,000-32,000 intervals (second order there; the conic solver's grids of 1000-4000 are
+    still 0.1-1 % above it). The answer keeps the trajectory contract (efforts the inverse
+    dynamics of the samples' states, the samples' cost the reported one).
+    """
+    w = _walk(100, 3)
+    # it rides torque limits for about a millisecond at the sharpest turns (s = 2.458): the
+    # samples 0.1 ms apart follow the acceleration there (as in test_reversal's walk)
+    settings = PlannerSettings(planning_timeout=60.0, sample_period=1e-4, max_points=200000)
+    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'pmp', settings)
+    assert r.success and r.method == 'pmp', r.message
+    assert ' pieces (' in r.diagnostics['shooting'], r.message
+    assert 'multiple shooting on a finer seed: ' in r.message, r.message
+    costs, limit, order = direct_converged_fine(arm, w, 0.01)
+    assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
+    assert abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)
+    assert r.diagnostics['sample_check'].cost_error < 1e-5
+    _check_smooth_samples(arm, r)
+
+
+@pytest.fixture(scope='module')
+def walk60_whole(walk60):
+    """The whole-path solve of walk60 (the reference of the tests below) and its cost."""
+    pd, seed = walk60
+    sol = multiple.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
+                         singular=multiple.singular_points(pd, seed))
+    return sol.duration + 0.01 * sol.energy
+
+
+def _cost(sol):
+    return sol.duration + 0.01 * sol.energy
+
+
+@pytest.mark.parametrize('where', ['from the seed', 'on the way'])
+def test_a_failing_piece_is_cut_and_the_optimum_is_the_same(walk60, walk60_whole, where,
+                                                             monkeypatch):
+    """A piece that fails from the seed is cut at its thirds and solved again (_first); one
+    that fails on the way, in a finite difference or a trial step, is cut at a junction in
+    the middle of its last solution (_cut_failing, multiple.split_warm). Either way the
+    answer is the optimum (the whole-path solve's, to 1e-9), in more pieces."""
+    pd, seed = walk60
+    plain = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
+                         singular=multiple.singular_points(pd, seed))
+    s_fail = 0.5 * pd.length
+    failed = []
+    # from the seed: its first solve (cold); on the way: a solve from an earlier solution
+    name = 'cold' if where == 'from the seed' else 'solve'
+    real = getattr(pieces._Pieces, name)
+
+    def fails_once(self, start, end, old=None):
+        s_a, s_b = multiple._span(pd, start, end)
+        if not failed and s_a < s_fail < s_b and (name == 'cold' or old is not None):
+            failed.append((s_a, s_b))
+            raise pieces.PmpFailure('failed (the test)')
+        return real(self, start, end) if old is None else real(self, start, end, old)
+    monkeypatch.setattr(pieces._Pieces, name, fails_once)
+    cut = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
+                       singular=multiple.singular_points(pd, seed))
+    assert failed
+    n_plain, n_cut = (int(s.method.split()[3]) for s in (plain, cut))
+    assert n_cut == n_plain + (2 if where == 'from the seed' else 1), (plain.method, cut.method)
+    assert abs(_cost(cut) / walk60_whole - 1) < 1e-9, (_cost(cut), walk60_whole)
+
+
+@pytest.mark.parametrize('n', [1, 2, 5])
+def test_the_cuts_newton_step_solves_the_banded_system(n):
+    """pieces._newton_step on the tridiagonal Hessian in upper banded storage, for one cut
+    too (which LAPACK's banded solver does not take), against a dense solve; an indefinite
+    one is shifted until it is positive definite."""
+    rng = np.random.default_rng(n)
+    diag, upper = 2.0 + rng.random(n), np.concatenate([[0.0], 0.5 * rng.random(n - 1)])
+    A = np.diag(diag) + np.diag(upper[1:], 1) + np.diag(upper[1:], -1)
+    G = rng.normal(size=n)
+    step = pieces._newton_step(np.vstack([upper, diag]), G)
+    np.testing.assert_allclose(step, -np.linalg.solve(A, G), rtol=1e-12)
+    step = pieces._newton_step(np.vstack([upper, -diag]), G)
+    assert np.all(np.isfinite(step))

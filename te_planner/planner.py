@@ -973,11 +973,14 @@ class Planner:
             # direct answer's, held between them too, rides a bending velocity boundary with
             # its nodes below it, a worse seed); the direct answer if that fails too
             try:
-                seed = solve_on_nodes(pd, eps, shooting)
+                # (computed once: the ladder's rung in pieces starts from it too)
+                seed = problem.seed(None)[0]
                 sol = pmp.ladder.from_direct(problem, seed)
             except (DirectFailure, pmp.PmpFailure, pmp.PlanningTimeout) as last:
                 return by_direct(f'pmp failed ({exc}; from the direct solution: {last})')
-            sol.failed = [str(exc)]
+            # the ladder's reasons, then those of the shots from the direct solution before
+            # the one that answered
+            sol.failed = [str(exc)] + sol.failed
         if sol.failed:
             notes.append('before it: ' + '; '.join(sol.failed))
         diag['seed_time'] = problem.seed_time

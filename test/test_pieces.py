@@ -96,8 +96,8 @@ def test_a_walk_no_whole_path_solve_converges_on_is_planned_in_pieces(arm):
     """
     The 100-waypoint walk of seed 3 at eps = 0.1 (1,400 e-folds of costate growth): multiple
     shooting over the whole path fails from both seeds of the ladder and from the
-    whole-grid direct solution (and direct answered, 1 % above the optimum); in pieces from
-    the finer seed it converges, within 1e-5 of the direct optimum converged on grids of
+    whole-grid direct solution (and direct answered, 1 % above the optimum); in pieces
+    (from that solution) it converges, within 1e-5 of the direct optimum converged on grids of
     8,000-32,000 intervals (second order there; the conic solver's grids of 1000-4000 are
     still 0.1-1 % above it). The answer keeps the trajectory contract (efforts the inverse
     dynamics of the samples' states, the samples' cost the reported one).

@@ -56,14 +56,16 @@ class Problem:
 
     def seed(self, intervals=SEED_INTERVALS):
         """A coarse direct solution (about that many intervals of pd's grid, any number of
-        waypoints) and its velocity arcs; computed once (or given by use_seed)."""
+        waypoints; None: on the whole grid, with the limits at its points) and its velocity
+        arcs; computed once (or given by use_seed)."""
         if intervals not in self._seed:
             from ..direct import DirectFailure
             from ..grid_ipm import solve_on_nodes
             start = time.perf_counter()
             try:
                 guess = solve_on_nodes(self.pd, self.eps2 ** 0.5, self.deadline,
-                                       nodes=seed_nodes(self.pd, intervals))
+                                       nodes=None if intervals is None else
+                                       seed_nodes(self.pd, intervals))
             except DirectFailure as exc:
                 raise PmpFailure(f'the seed: {exc}') from None
             finally:
@@ -162,8 +164,12 @@ def _finer(p):
     return _from_seed(p, *p.seed(FINE_SEED_INTERVALS))
 
 
-def _in_pieces(p, key=SEED_INTERVALS):
-    guess, arcs = p.seed(key)
+def _in_pieces(p):
+    # from the direct solution on the whole grid (Problem.seed(None); 0.3 s for the
+    # 999-waypoint walk's 10,251 intervals): from the coarse seeds' speeds at the cuts
+    # pieces at sharp turns failed where they converged from it (the built-in arm's
+    # 200-waypoint walk of seed 3 at eps = 0.1, its 999-waypoint walk)
+    guess, arcs = p.seed(None)
     return pieces.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
                         singular=multiple.singular_points(p.pd, guess))
 
@@ -172,16 +178,14 @@ def from_direct(problem, motion):
     """
     Multiple shooting from ``motion``, a direct solution on the whole grid of problem.pd
     (where every rung failed; the planner's has the limits at the grid points only), with
-    the shared check; where that fails, on a long path (Problem.long) in pieces; then once
-    more with the fixed junctions inside its torque-limit arcs forced onto them
-    (multiple.solve, torque); PmpFailure if all fail.
+    the shared check; where that fails, once more with the fixed junctions inside its
+    torque-limit arcs forced onto them (multiple.solve, torque); PmpFailure if both fail.
+    (On a long path the ladder has solved it in pieces from the same solution.)
     """
     problem.use_seed(motion, 'direct')
     return solve(problem, (Rung('multiple shooting from the direct solution',
                                 lambda p: _from_seed(p, *p.seed('direct')),
                                 lambda p: True),
-                           Rung('the same in pieces', lambda p: _in_pieces(p, 'direct'),
-                                lambda p: p.long),
                            Rung('the same with its torque-limit arcs forced',
                                 lambda p: _from_seed(p, *p.seed('direct'), torque=True),
                                 lambda p: True)))
@@ -230,15 +234,15 @@ class Rung:
 
 # the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
 # shooting from a coarse direct seed, with the seed's velocity arcs and cut at the singular
-# points it passes; the same from a finer seed; on a long path, the same in pieces whose
-# ends' speeds Newton finds (pieces); velocity arcs phase by phase; the paper's
+# points it passes; the same from a finer seed; on a long path, in pieces whose ends'
+# speeds Newton finds (pieces), from the direct solution on the whole grid; velocity arcs phase by phase; the paper's
 # continuation in eps. (Where all fail, the planner shoots once more from its direct answer:
 # from_direct.)
 RUNGS = (
     Rung('single shooting', _single, lambda p: not p.velocity_limited, alone=True),
     Rung('multiple shooting', _multiple, lambda p: True),
     Rung('multiple shooting on a finer seed', _finer, lambda p: True),
-    Rung('the same in pieces', lambda p: _in_pieces(p, FINE_SEED_INTERVALS), lambda p: p.long),
+    Rung('multiple shooting in pieces', _in_pieces, lambda p: p.long),
     Rung('velocity arcs phase by phase', _phases, lambda p: p.velocity_limited),
     Rung('continuation', _continuation, lambda p: not p.velocity_limited, alone=True),
 )

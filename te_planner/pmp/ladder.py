@@ -166,9 +166,9 @@ def _finer(p):
 
 def _in_pieces(p):
     # from the direct solution on the whole grid (Problem.seed(None); 0.3 s for the
-    # 999-waypoint walk's 10,251 intervals): from the coarse seeds' speeds at the cuts
-    # pieces at sharp turns failed where they converged from it (the built-in arm's
-    # 200-waypoint walk of seed 3 at eps = 0.1, its 999-waypoint walk)
+    # 999-waypoint walk's 10,251 intervals): from the coarse seeds, pieces at sharp turns
+    # failed that converge from it (the built-in arm's 200-waypoint walk of seed 3 at
+    # eps = 0.1, its 999-waypoint walk)
     guess, arcs = p.seed(None)
     return pieces.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
                         singular=multiple.singular_points(p.pd, guess))
@@ -235,9 +235,9 @@ class Rung:
 # the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
 # shooting from a coarse direct seed, with the seed's velocity arcs and cut at the singular
 # points it passes; the same from a finer seed; on a long path, in pieces whose ends'
-# speeds Newton finds (pieces), from the direct solution on the whole grid; velocity arcs phase by phase; the paper's
-# continuation in eps. (Where all fail, the planner shoots once more from its direct answer:
-# from_direct.)
+# speeds Newton finds (pieces), from the direct solution on the whole grid; velocity arcs
+# phase by phase; the paper's continuation in eps. (Where all fail, the planner shoots
+# once more from its direct answer: from_direct.)
 RUNGS = (
     Rung('single shooting', _single, lambda p: not p.velocity_limited, alone=True),
     Rung('multiple shooting', _multiple, lambda p: True),

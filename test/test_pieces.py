@@ -142,16 +142,16 @@ def test_a_failing_piece_is_cut_and_the_optimum_is_the_same(walk60, walk60_whole
                          singular=multiple.singular_points(pd, seed))
     s_fail = 0.5 * pd.length
     failed = []
-    # from the seed: its first solve (cold); on the way: a solve from an earlier solution
-    name = 'cold' if where == 'from the seed' else 'solve'
+    # from the seed: its first solve (cold); on the way: a finite difference's re-solve
+    name = 'cold' if where == 'from the seed' else 'ends'
     real = getattr(pieces._Pieces, name)
 
-    def fails_once(self, start, end, old=None):
-        s_a, s_b = multiple._span(pd, start, end)
-        if not failed and s_a < s_fail < s_b and (name == 'cold' or old is not None):
+    def fails_once(self, *args):
+        s_a, s_b = multiple._span(pd, *args[-2:])
+        if not failed and s_a < s_fail < s_b:
             failed.append((s_a, s_b))
             raise pieces.PmpFailure('failed (the test)')
-        return real(self, start, end) if old is None else real(self, start, end, old)
+        return real(self, *args)
     monkeypatch.setattr(pieces._Pieces, name, fails_once)
     cut = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
                        singular=multiple.singular_points(pd, seed))

@@ -17,8 +17,7 @@ where every jump is zero (the costate continuous). The problem is convex in (sdd
 Newton on the x_c, with the tridiagonal Hessian (each piece depends on its two ends)
 from finite differences (two rounds of warm re-solves, multiple.again: the even cuts
 moved, then the odd ones) and a line search on J, converges from the seed's speeds in a
-few steps (the built-in arm's 200-waypoint walk of 0.05 rad steps, seed 1, at eps = 0.1:
-three).
+few steps.
 
 A piece that fails from the seed is cut again at its thirds (of the seed's time); one that
 fails on the way (in a finite difference or a trial step) is cut at its solution's middle,
@@ -105,6 +104,30 @@ class _Pieces:
         if multiple.parts_over(self.pd, self.eps2, parts, self.tol):
             raise PmpFailure('the piece breaks a velocity limit')
         return _Solved.of(prob, Z, merit, warm, parts, hmax, self.eps2)
+
+    def half(self, warm, start, end):
+        """A half of a piece cut at a junction (multiple.split_warm): from warm, else cold
+        (a half whose Newton from the cut fails: the built-in arm's 200-waypoint walk of seed
+        3 at eps = 0.1, 'no descent' at a junction residual of 9e-5)."""
+        try:
+            return self.again(warm, start, end)
+        except PmpFailure:
+            return self.cold(start, end)
+
+    def ends(self, old, start, end):
+        """(lam2 at start, lam2 at end) of the piece from start to end: Newton from old (a
+        _Solved of the same piece with other end states) alone, its motion neither shot
+        strictly nor recorded (a finite difference needs no more); the piece solved cold
+        where that fails. PmpFailure if both fail."""
+        try:
+            prob, Z, _, _, _ = multiple.again(self.pd, self.rpd, self.eps2, old.warm,
+                                              self.n_steps, self.deadline, self.tol, start,
+                                              end)
+        except PmpFailure:
+            sol = self.cold(start, end)
+            return sol.lo, sol.hi
+        self.shots += prob.shots
+        return float(Z[0]), float(Z[-1])
 
     def solve(self, start, end, old=None):
         """The piece from start to end ((s, sd) or None: rest), from old (a _Solved of the
@@ -287,9 +310,9 @@ def _middle(sol):
 
 def _cut_failing(solver, cuts, res, bad):
     """The pieces bad cut at a junction in the middle of their current solutions res: the
-    two halves of each from its converged unknowns (multiple.split_warm), the new cut's
-    speed the solution's there and its jump zero: (cuts, res); PmpFailure where a piece has
-    no such junction or a half fails."""
+    two halves of each from its converged unknowns (multiple.split_warm; _Pieces.half), the
+    new cut's speed the solution's there and its jump zero: (cuts, res); PmpFailure where a
+    piece has no such junction or a half fails."""
     for k in sorted(bad, reverse=True):
         i = _middle(res[k])
         if i is None:
@@ -297,7 +320,7 @@ def _cut_failing(solver, cuts, res, bad):
         left, right, mid = multiple.split_warm(res[k].warm, i)
         start, end = cuts.piece(k)
         new = cuts.cut(k, mid[0], mid[1] ** 2)
-        halves = [solver.again(left, start, mid), solver.again(right, mid, end)]
+        halves = [solver.half(left, start, mid), solver.half(right, mid, end)]
         cuts, res = new, res[:k] + halves + res[k + 1:]
     return cuts, res
 
@@ -330,15 +353,19 @@ def _hessian(solver, cuts, res, G):
         moved = np.arange(C) % 2 == parity
         x = np.where(moved, cuts.x + dx, cuts.x)
         which = {k for c in np.flatnonzero(moved) for k in cuts.sides(c)}
-        trial = _solve_all(solver, cuts, x, res, which)
-        bad = _failed(trial)
+        moved_ends, bad = {}, []
+        for k in sorted(which):
+            try:
+                moved_ends[k] = solver.ends(res[k], *cuts.piece(k, x))
+            except PmpFailure:
+                bad.append(k)
         if bad:
             return None, bad
-        for k in which:
+        for k, (lo, hi) in moved_ends.items():
             for side, c in enumerate(cuts.free(k)):
                 if c is not None and moved[c]:
-                    dlo[k, side] = (trial[k].lo - res[k].lo) / dx[c]
-                    dhi[k, side] = (trial[k].hi - res[k].hi) / dx[c]
+                    dlo[k, side] = (lo - res[k].lo) / dx[c]
+                    dhi[k, side] = (hi - res[k].hi) / dx[c]
     diag, upper = np.empty(C), np.zeros(C)
     for c in range(C):
         k_l, k_r = cuts.sides(c)

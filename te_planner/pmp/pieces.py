@@ -429,8 +429,8 @@ def _solve_cut(pd, eps2, guess, solver, singular, tol):
         merit = _merit(cuts, G, ls)
         if merit < tol:
             break
-        # the last Hessian serves while the jumps fall by CHORD_RATE a step (J's is nearly
-        # constant: two rounds of re-solves saved a step)
+        # the last Hessian serves while the jumps fall by CHORD_RATE a step (J's Hessian
+        # changes little from step to step; each one kept saves two rounds of re-solves)
         fresh = H is None or merit > multiple.CHORD_RATE * last
         if fresh:
             H, bad = _hessian(solver, cuts, res, G)

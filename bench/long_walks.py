@@ -25,6 +25,8 @@ from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
 from te_planner.pmp import warm_up
 
+from accuracy import richardson
+
 
 def walk(k, seed, step=0.05):
     """k waypoints of the built-in arm, a random walk of steps up to step rad per joint
@@ -42,9 +44,7 @@ def converged(model, w, eps, k):
         pd = compute_path_dynamics(model, path, path.grid(n, per_turn=0))
         motion = solve_on_nodes(pd, eps, conic=False)
         J.append(motion.duration + eps ** 2 * motion.energy(pd))
-    d1, d2 = J[0] - J[1], J[1] - J[2]
-    order = float(np.log2(d1 / d2)) if d1 * d2 > 0 else float('nan')
-    limit = J[2] - d2 / (2.0 ** order - 1.0) if np.isfinite(order) else J[2]
+    limit, order = richardson(np.array(J))
     return limit, order, time.perf_counter() - start
 
 

@@ -141,6 +141,14 @@ class _Seed:
         return -1
 
 
+def _columns(nodes):
+    """(first, counts): the columns in Z of the unknowns of junctions 1..M-2 of a
+    problem's nodes, counts (M-2,) of them (2 each, 1 for a boundary junction) and first
+    (M-1,) the first column of each, then lam1_T's (lam2's at a piece's end)."""
+    counts = np.array([1 if kind == BOUNDARY else 2 for _, kind, _ in nodes[:-1]], dtype=int)
+    return np.cumsum(np.concatenate([[1], counts])), counts
+
+
 class _Problem:
     """The junctions, the unknowns and the residual of one multiple-shooting problem."""
 
@@ -163,12 +171,9 @@ class _Problem:
         self.shots = 0
         # Z = [lam1_0, unknowns of junctions 1..M-2, lam1_T] (lam2 at a singular start or
         # end instead of lam1, in the forward path's convention); cols[i - 1] = (first, count)
-        self.cols, c = [], 1
-        for _, kind, _ in self.nodes[:-1]:
-            n = 1 if kind == BOUNDARY else 2
-            self.cols.append((c, n))
-            c += n
-        self.nz = c + 1
+        first, counts = _columns(self.nodes)
+        self.cols = list(zip(first[:-1].tolist(), counts.tolist()))
+        self.nz = int(first[-1]) + 1
         # the junction each residual row belongs to (rows are in junction order)
         self.row_junction = np.concatenate([np.full(n, i) for i, (_, n) in
                                             enumerate(self.cols, start=1)] +
@@ -1272,7 +1277,6 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
     times)."""
     pieces = {} if pieces is None else pieces
     h = float(np.max(np.diff(guess.s)))
-    T = guess.duration
     # the pieces end and start SINGULAR_OFFSET (of the path's length) before and after each
     # singular point, on its singular slope, and a bridge joins them
     d = SINGULAR_OFFSET * pd.length
@@ -1282,9 +1286,8 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
     parts, hmax, merit, shots, M, n_arcs = [], 0.0, 0.0, 0, 0, 0
     for k, (start, end) in enumerate(zip(ends, sides)):
         s_a, s_b = _span(pd, start, end)
-        n_piece = n_seg if not singular else max(8, int(round(n_seg * np.ptp(
-            np.interp([s_a, s_b], guess.s, guess.t)) / T)))
-        piece = [(max(a, s_a), min(b, s_b), j) for a, b, j in arcs if a < s_b and b > s_a]
+        n_piece, piece = piece_of(guess, arcs, n_seg, s_a, s_b)
+        n_piece = n_piece if singular else n_seg        # (the whole path: s_a, s_b its ends)
         key = (start, end, tuple(piece), n_piece)
         if key not in pieces:
             try:
@@ -1323,6 +1326,14 @@ def _solve_cut(pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
                       method=_method(M, n_arcs, singular))
     sol.restart = None if singular else warm
     return sol
+
+
+def piece_of(guess, arcs, n_seg, s_a, s_b):
+    """(segments, arcs) of the piece from s_a to s_b of a path whose seed guess gets n_seg
+    segments: its share of the seed's time (at least 8), and the arcs clipped to it."""
+    n = max(8, int(round(n_seg * np.ptp(np.interp([s_a, s_b], guess.s, guess.t)) /
+                         guess.duration)))
+    return n, [(max(a, s_a), min(b, s_b), j) for a, b, j in arcs if a < s_b and b > s_a]
 
 
 def _span(pd, start, end):
@@ -1617,7 +1628,7 @@ def split_warm(warm, i):
     nodes = warm.nodes
     if nodes[i - 1][1] != FIXED or nodes[i - 2][1] != FIXED:
         raise ValueError(f'junctions {i - 1} and {i} of the piece are not both fixed')
-    first = np.cumsum([1] + [1 if kind == BOUNDARY else 2 for _, kind, _ in nodes[:-1]])
+    first = _columns(nodes)[0]
     c_i, c_m = first[i - 1], first[i - 2]          # columns of junctions i and i-1
     nz = len(warm.Z)
 

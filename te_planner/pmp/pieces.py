@@ -84,10 +84,7 @@ class _Pieces:
 
     def cold(self, start, end):
         pd, g = self.pd, self.guess
-        s_a, s_b = multiple._span(pd, start, end)
-        n = max(8, int(round(self.n_seg * np.ptp(np.interp([s_a, s_b], g.s, g.t)) /
-                             g.duration)))
-        arcs = [(max(a, s_a), min(b, s_b), j) for a, b, j in self.arcs if a < s_b and b > s_a]
+        n, arcs = multiple.piece_of(g, self.arcs, self.n_seg, *multiple._span(pd, start, end))
         prob, Z, _, merit, warm, parts, hmax = multiple._piece(
             pd, self.eps2, g, arcs, self.h, n, self.n_steps, self.deadline, self.tol,
             self.max_refine, start, end)

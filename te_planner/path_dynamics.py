@@ -92,7 +92,14 @@ class PathDynamics:
         backwards, with the same torques, so the reversed problem has the same optimum
         (torque limits must be symmetric, tau_lo = -tau_hi); its costates are (lam1, -lam2)
         and its control -u at the same point of the path.
+
+        Computed once (a PathDynamics is not changed after it is built): every piece of a
+        long path asks for it (the built-in arm's 999-waypoint walk: 5 ms each, 60
+        pieces).
         """
+        cached = self.__dict__.get('_reversed')
+        if cached is not None:
+            return cached
         if not np.array_equal(self.tau_lo, -self.tau_hi):
             raise ValueError('the reversed path dynamics need symmetric torque limits')
         L = self.length
@@ -108,11 +115,13 @@ class PathDynamics:
         sign[3 * n:4 * n] = -1.0
         s = L - self.s[::-1]
         s[0], s[-1] = 0.0, L
-        return PathDynamics(s=s, q=self.q[::-1].copy(), dq=-self.dq[::-1],
-                            ddq=self.ddq[::-1].copy(), m=-self.m[::-1], b=self.b[::-1].copy(),
-                            g=self.g[::-1].copy(),
-                            tau_lo=self.tau_lo, tau_hi=self.tau_hi, v_max=self.v_max,
-                            coef=coef * sign, breaks=L - self.breaks[::-1])
+        rev = PathDynamics(s=s, q=self.q[::-1].copy(), dq=-self.dq[::-1],
+                           ddq=self.ddq[::-1].copy(), m=-self.m[::-1], b=self.b[::-1].copy(),
+                           g=self.g[::-1].copy(),
+                           tau_lo=self.tau_lo, tau_hi=self.tau_hi, v_max=self.v_max,
+                           coef=coef * sign, breaks=L - self.breaks[::-1])
+        self.__dict__['_reversed'] = rev
+        return rev
 
     def interval(self, s):
         """Index k of the grid interval [s_k, s_k+1] holding each s."""

@@ -762,7 +762,13 @@ def growth(pd, guess):
     an oscillation that fast is as hard to follow). It is large where |m| is small: where the
     path nearly turns back (a sharp turn of a random walk, |q'(s)| near 0) and where the
     arm's inertia along the path is small.
+
+    Computed once for each pd (kept on guess: every piece of a long path places its
+    junctions by it, _steadying).
     """
+    kept = getattr(guess, '_growth', None)
+    if kept is not None and kept[0] is pd:
+        return kept[1]
     t = (np.arange(8) + 0.5) / 8.0
     s = (pd.s[:-1, None] + np.diff(pd.s)[:, None] * t).ravel()     # midpoints of the grid
     # the grid motion itself: x = sd^2 linear, u = x' / 2 constant on its intervals
@@ -775,7 +781,9 @@ def growth(pd, guess):
     lam = np.sqrt(np.abs(2.0 * np.sum(b * (tau + 2.0 * b * x[:, None]), axis=1)) /
                   np.maximum(np.sum(m * m, axis=1), 1e-300))
     edges = np.concatenate([[pd.s[0]], 0.5 * (s[1:] + s[:-1]), [pd.s[-1]]])
-    return edges, np.concatenate([[0.0], np.cumsum(lam / np.sqrt(x) * np.diff(edges))])
+    out = edges, np.concatenate([[0.0], np.cumsum(lam / np.sqrt(x) * np.diff(edges))])
+    guess._growth = pd, out
+    return out
 
 
 def _steadying(pd, seed, pos):

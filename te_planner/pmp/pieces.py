@@ -230,10 +230,14 @@ def _layout(pd, guess, avoided, h, singular):
         s_a, s_b = multiple._span(pd, a, b)
         e_a, e_b = np.interp([s_a, s_b], s_g, E)
         n = int(np.ceil((e_b - e_a) / PIECE_GROWTH))
-        want = np.interp(e_a + (e_b - e_a) * np.arange(1, n) / max(n, 1), E, s_g)
+        want = np.interp(e_a + (e_b - e_a) * np.arange(n + 1) / max(n, 1), E, s_g)
+        want[0], want[-1] = s_a, s_b
         inner = []
-        for s in want:
-            s = _clear(s, avoided, s_a, s_b)
+        for i in range(1, n):
+            # kept within the middle of the span between its neighbours' places (not of the
+            # stretch's: that left its first and last tenth uncut, the 999-waypoint walk's
+            # first piece 1,530 e-folds long, which failed and was cut five times)
+            s = _clear(want[i], avoided, want[i - 1], want[i + 1])
             if s is not None and (not inner or s - inner[-1] > h):
                 inner.append(s)
         free = list(range(len(cuts), len(cuts) + len(inner)))

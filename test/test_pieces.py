@@ -134,7 +134,7 @@ def _cost(sol):
 def test_a_failing_piece_is_cut_and_the_optimum_is_the_same(walk60, walk60_whole, where,
                                                              monkeypatch):
     """A piece that fails from the seed is cut at its thirds and solved again (_first); one
-    that fails on the way, in a finite difference or a trial step, is cut at a junction in
+    that fails on the way, in its end slopes or a trial step, is cut at a junction in
     the middle of its last solution (_cut_failing, multiple.split_warm). Either way the
     answer is the optimum (the whole-path solve's, to 1e-9), in more pieces."""
     pd, seed = walk60
@@ -142,8 +142,8 @@ def test_a_failing_piece_is_cut_and_the_optimum_is_the_same(walk60, walk60_whole
                          singular=multiple.singular_points(pd, seed))
     s_fail = 0.5 * pd.length
     failed = []
-    # from the seed: its first solve (cold); on the way: a finite difference's re-solve
-    name = 'cold' if where == 'from the seed' else 'ends'
+    # from the seed: its first solve (cold); on the way: its end slopes for the Hessian
+    name = 'cold' if where == 'from the seed' else 'slopes'
     real = getattr(pieces._Pieces, name)
 
     def fails_once(self, *args):
@@ -159,6 +159,42 @@ def test_a_failing_piece_is_cut_and_the_optimum_is_the_same(walk60, walk60_whole
     n_plain, n_cut = (int(s.method.split()[3]) for s in (plain, cut))
     assert n_cut == n_plain + (2 if where == 'from the seed' else 1), (plain.method, cut.method)
     assert abs(_cost(cut) / walk60_whole - 1) < 1e-9, (_cost(cut), walk60_whole)
+
+
+def test_a_pieces_end_slopes_are_those_of_its_solutions(walk60):
+    """multiple.end_slopes (the implicit function theorem on a converged piece's junction
+    conditions), from its Newton's last Jacobian and from one at the solution, against
+    central differences of the piece solved again (multiple.again, to 1e-9 of lam2's
+    scale) with each end's speed moved by 1e-4: d lam2 at either end / d sd at either end.
+    These slopes make the cuts' Hessian."""
+    pd, seed = walk60
+    eps2 = 0.01
+    arcs = multiple.solved_arcs(seed, seed_arcs(pd, seed))
+    solver = pieces._Pieces(pd, eps2, seed, arcs, 64, 2000, None, 1e-6, 6)
+    ends = [(s, float(np.sqrt(np.interp(s, seed.s, seed.x))))
+            for s in (0.45 * pd.length, 0.47 * pd.length)]
+    sol = solver.cold(*ends)
+    diff = np.empty((2, 2))
+    for j in range(2):
+        d = 1e-4 * ends[j][1]
+        moved = [[list(e) for e in ends] for _ in range(2)]
+        moved[0][j][1] += d
+        moved[1][j][1] -= d
+        up, down = (solver.again(sol.warm, *map(tuple, m)) for m in moved)
+        diff[:, j] = [(up.lo - down.lo) / (2 * d), (up.hi - down.hi) / (2 * d)]
+    scale = np.max(np.abs(diff))
+    # from a Jacobian at the solution, to the differences' own error; from the one its
+    # Newton last used (the coarse pass's, of RK4 steps four times as long: the piece's
+    # fine pass converges from it), to 4e-4 of the slopes (which slows Newton on the cuts
+    # by as little)
+    for fresh, tol in ((True, 1e-5), (False, 1e-3)):
+        S = multiple.end_slopes(pd, solver.rpd, eps2, sol.warm, 2000, None, *ends,
+                                fresh=fresh)
+        assert np.max(np.abs(S - diff)) < tol * scale, (fresh, S, diff)
+    # a piece from rest: no slope in its start speed
+    S = multiple.end_slopes(pd, solver.rpd, eps2, solver.cold(None, ends[0]).warm, 2000,
+                            None, None, ends[0])
+    assert np.all(S[:, 0] == 0) and np.all(S[:, 1] != 0)
 
 
 @pytest.mark.parametrize('n', [1, 2, 5])

@@ -1625,6 +1625,51 @@ def again(pd, rpd, eps2, warm, n_steps, deadline, tol, start=None, end=None):
                                         eps2=eps2)
 
 
+def end_slopes(pd, rpd, eps2, warm, n_steps, deadline, start, end, fresh=False):
+    """
+    The slopes of a converged piece's end costates in its end speeds: S (2, 2), S[i, j] =
+    d(Z[0], Z[-1])[i] / d(sd at start, sd at end)[j] (lam2 at either end where it starts or
+    ends at a state; a column of zeros for an end at rest), by the implicit function
+    theorem on its junction conditions F(Z; sd_a, sd_b) = 0: dZ = -F_Z^-1 dF/dsd. dF/dsd
+    are finite differences of the shots from the two ends (segment 0 and the backward
+    segment M-1: no other row depends on them); F_Z is warm's Jacobian (the last one its
+    Newton used, at a nearby iterate), or (fresh) one at warm.Z. PmpFailure where a shot
+    fails. warm: the converged Warm of the piece from start to end (again, _piece).
+    """
+    prob = _Problem(pd, rpd, eps2, warm.nodes, warm.T / n_steps, 3 * n_steps + 100,
+                    deadline, start, end)
+    Z = warm.Z
+    R, out = prob.residual(Z)
+    if R is None:
+        raise PmpFailure('a segment of the converged piece does not reach its end')
+    J = prob.jacobian(Z, out, R, warm.zscale) if fresh or warm.J is None else warm.J
+    M = prob.M
+    arrays = prob.arrays(Z)
+    dF = np.zeros((prob.nz, 2))
+    for j, (state, seg) in enumerate(((start, 0), (end, M - 1))):
+        if state is None:
+            continue
+        h = _FD_STEP * state[1]
+        moved = tuple(x[[seg]].copy() for x in arrays)
+        moved[4][0] += h                     # a: the segment's start speed
+        out_h = out.copy()
+        out_h[seg] = prob.shoot(moved)[0]
+        R_h, _ = prob.residual(Z, out_h)
+        if R_h is None:
+            raise PmpFailure('a shot from the piece\'s moved end fails')
+        dF[:, j] = (R_h - R) / h
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', MatrixRankWarning)
+        try:
+            dZ = -np.asarray(spsolve(J, dF)).reshape(prob.nz, 2)
+        except (MatrixRankWarning, RuntimeError):
+            raise PmpFailure('the piece\'s Jacobian is singular') from None
+    S = dZ[[0, -1]]
+    if not np.all(np.isfinite(S)):
+        raise PmpFailure('the piece\'s end slopes are not finite')
+    return S
+
+
 def split_warm(warm, i):
     """
     The converged piece warm cut at its fixed junction i (2..M-2, junction i-1 fixed

@@ -15,12 +15,12 @@ minus that of its end speed, so dJ/dsd_c = lam2(s_c+) - lam2(s_c-), and the opti
 where every jump is zero (the costate continuous). The problem is convex in (sdd, sd^2)
 (docs/method.md), so J is convex in the x_c (a partial minimum of a convex function):
 Newton on the x_c, with the tridiagonal Hessian (each piece depends on its two ends)
-from finite differences (two rounds of warm re-solves, multiple.again: the even cuts
-moved, then the odd ones) and a line search on J, converges from the seed's speeds in a
-few steps.
+from the slopes of each piece's end costates in its end speeds (multiple.end_slopes: the
+implicit function theorem on its junction conditions, with the last Jacobian of its
+Newton) and a line search on J, converges from the seed's speeds in a few steps.
 
 A piece that fails from the seed is cut again at its thirds (of the seed's time); one that
-fails on the way (in a finite difference or a trial step) is cut at its solution's middle,
+fails on the way (in its end slopes or a trial step) is cut at its solution's middle,
 where the new cut's speed is that solution's and its jump zero. Singular points
 (multiple.singular_points) are fixed cuts: their pieces end and start on the singular
 slope, joined by a bridge, as in multiple.solve, and the optimum must pass through them
@@ -39,7 +39,6 @@ PIECE_GROWTH = 256.0   # e-folds of multiple.growth a piece spans at most (the b
                        # 30-waypoint walk of 0.05 rad steps, which multiple.solve solves
                        # whole, grows 330)
 CUT_CLEARANCE = 2.0    # seed intervals a cut keeps from the seed's velocity arcs
-CUT_STEP = 1e-4        # finite-difference step of a cut's x, relative
 FIRST_SPLITS = 8       # rounds of cutting the pieces that fail from the seed
 MAX_SPLITS = 32        # cuts added on the way, in all
 MAX_STEPS = 20         # Newton steps on the cuts
@@ -111,20 +110,11 @@ class _Pieces:
         except PmpFailure:
             return self.cold(start, end)
 
-    def ends(self, old, start, end):
-        """(lam2 at start, lam2 at end) of the piece from start to end: Newton from old (a
-        _Solved of the same piece with other end states) alone, its motion neither shot
-        strictly nor recorded (a finite difference needs no more); the piece solved cold
-        where that fails. PmpFailure if both fail."""
-        try:
-            prob, Z, _, _, _ = multiple.again(self.pd, self.rpd, self.eps2, old.warm,
-                                              self.n_steps, self.deadline, self.tol, start,
-                                              end)
-        except PmpFailure:
-            sol = self.cold(start, end)
-            return sol.lo, sol.hi
-        self.shots += prob.shots
-        return float(Z[0]), float(Z[-1])
+    def slopes(self, sol, start, end):
+        """multiple.end_slopes of the converged piece sol from start to end (from the last
+        Jacobian of its Newton)."""
+        return multiple.end_slopes(self.pd, self.rpd, self.eps2, sol.warm, self.n_steps,
+                                   self.deadline, start, end)
 
     def solve(self, start, end, old=None):
         """The piece from start to end ((s, sd) or None: rest), from old (a _Solved of the
@@ -344,29 +334,27 @@ def _merit(cuts, G, ls, x=None):
 
 
 def _hessian(solver, cuts, res, G):
-    """The tridiagonal d2J/dx2 by finite differences (CUT_STEP), as upper banded storage for
-    solveh_banded; (None, bad) where a moved piece fails (bad: those pieces)."""
+    """The tridiagonal d2J/dx2 from each piece's end slopes (_Pieces.slopes), as upper
+    banded storage for solveh_banded; (None, bad) where a piece's slopes fail (bad: those
+    pieces)."""
     C = cuts.count
-    dx = CUT_STEP * cuts.x
     # d(lo, hi of piece k)/dx of its left and right free cuts
-    dlo, dhi = {}, {}
-    for parity in (0, 1):
-        moved = np.arange(C) % 2 == parity
-        x = np.where(moved, cuts.x + dx, cuts.x)
-        which = {k for c in np.flatnonzero(moved) for k in cuts.sides(c)}
-        moved_ends, bad = {}, []
-        for k in sorted(which):
-            try:
-                moved_ends[k] = solver.ends(res[k], *cuts.piece(k, x))
-            except PmpFailure:
-                bad.append(k)
-        if bad:
-            return None, bad
-        for k, (lo, hi) in moved_ends.items():
-            for side, c in enumerate(cuts.free(k)):
-                if c is not None and moved[c]:
-                    dlo[k, side] = (lo - res[k].lo) / dx[c]
-                    dhi[k, side] = (hi - res[k].hi) / dx[c]
+    dlo, dhi, bad = {}, {}, []
+    for k in range(cuts.pieces):
+        free = cuts.free(k)
+        if free == (None, None):
+            continue
+        try:
+            S = solver.slopes(res[k], *cuts.piece(k))
+        except PmpFailure:
+            bad.append(k)
+            continue
+        for side, c in enumerate(free):
+            if c is not None:
+                dsd = 0.5 / np.sqrt(cuts.x[c])          # d sd / d x
+                dlo[k, side], dhi[k, side] = S[0, side] * dsd, S[1, side] * dsd
+    if bad:
+        return None, bad
     diag, upper = np.empty(C), np.zeros(C)
     for c in range(C):
         k_l, k_r = cuts.sides(c)
@@ -379,8 +367,8 @@ def _hessian(solver, cuts, res, G):
 
 
 def _newton_step(H, G):
-    """The Newton step on the cuts, H made positive definite where finite differences
-    left it not (a shift of its diagonal)."""
+    """The Newton step on the cuts, H made positive definite where the slopes left it not
+    (a shift of its diagonal: from warm Jacobians they are a near iterate's)."""
     shift = 0.0
     scale = float(np.max(np.abs(H[1])))
     for _ in range(12):
@@ -431,14 +419,15 @@ def _solve_cut(pd, eps2, guess, solver, singular, tol):
         if merit < tol:
             break
         # the last Hessian serves while the jumps fall by CHORD_RATE a step (J's Hessian
-        # changes little from step to step; each one kept saves two rounds of re-solves)
+        # changes little from step to step; each one kept saves a round of every piece's
+        # end slopes, a shot and a sparse solve each)
         fresh = H is None or merit > multiple.CHORD_RATE * last
         if fresh:
             H, bad = _hessian(solver, cuts, res, G)
         last = merit
         if H is None:
             if splits + len(bad) > MAX_SPLITS:
-                raise PmpFailure(f'pieces fail in the finite differences after {splits} cuts')
+                raise PmpFailure(f'pieces fail in their end slopes after {splits} cuts')
             cuts, res = _cut_failing(solver, cuts, res, bad)
             splits += len(bad)
             continue

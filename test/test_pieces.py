@@ -96,11 +96,12 @@ def test_a_walk_no_whole_path_solve_converges_on_is_planned_in_pieces(arm):
     """
     The 100-waypoint walk of seed 3 at eps = 0.1 (1,400 e-folds of costate growth): multiple
     shooting over the whole path fails from both seeds of the ladder and from the
-    whole-grid direct solution (and direct answered, 1 % above the optimum); in pieces
-    (from that solution) it converges, within 1e-5 of the direct optimum converged on grids of
-    8,000-32,000 intervals (second order there; the conic solver's grids of 1000-4000 are
-    still 0.1-1 % above it). The answer keeps the trajectory contract (efforts the inverse
-    dynamics of the samples' states, the samples' cost the reported one).
+    whole-grid direct solution (measured; direct answered, 1 % above the optimum); in
+    pieces (from that solution), the ladder's first rung on a path this long, it converges,
+    within 1e-5 of the direct optimum converged on grids of 8,000-32,000 intervals (second
+    order there; the conic solver's grids of 1000-4000 are still 0.1-1 % above it). The
+    answer keeps the trajectory contract (efforts the inverse dynamics of the samples'
+    states, the samples' cost the reported one).
     """
     w = _walk(100, 3)
     # it rides torque limits for about a millisecond at the sharpest turns (s = 2.458): the
@@ -109,7 +110,7 @@ def test_a_walk_no_whole_path_solve_converges_on_is_planned_in_pieces(arm):
     r = Planner(arm).plan(arm.joint_names, w, 0.1, 'pmp', settings)
     assert r.success and r.method == 'pmp', r.message
     assert ' pieces (' in r.diagnostics['shooting'], r.message
-    assert 'multiple shooting on a finer seed: ' in r.message, r.message
+    assert 'before it' not in r.message, r.message
     costs, limit, order = direct_converged_fine(arm, w, 0.01)
     assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
     assert abs(r.cost / limit - 1) < 1e-5, (r.cost, costs, limit)

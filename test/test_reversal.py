@@ -21,7 +21,7 @@ from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.planner import Planner, PlannerSettings
 from te_planner.pmp import multiple
 from te_planner.pmp.ladder import (FINE_SEED_INTERVALS, SEED_INTERVALS, SEED_TURN_SPAN,
-                                   seed_nodes)
+                                   Problem, seed_nodes)
 
 from conftest import ARM_PATHS, direct_converged
 
@@ -352,6 +352,9 @@ def test_a_sharp_turn_walk_is_shot_from_a_seed_that_resolves_its_turns(arm, eps2
     """
     w = np.cumsum(np.random.default_rng(7).uniform(-1, 1, (200, 2)) * 0.02, axis=0)
     settings = PlannerSettings(planning_timeout=60.0)
+    # the whole-path rungs (the ladder solves a path this long, 2,800 e-folds of costate
+    # growth, in pieces first: the same optimum within 2e-10, test_pieces)
+    monkeypatch.setattr(Problem, 'long', property(lambda p: False))
     jacobians = []                          # (the pass's step, per Jacobian)
     jacobian = multiple._Problem.jacobian
     monkeypatch.setattr(multiple._Problem, 'jacobian',

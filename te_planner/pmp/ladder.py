@@ -148,7 +148,9 @@ def _single(p):
     return single.shoot(p.pd, p.eps2, p.t_guess, p.n_steps, p.deadline, p.tol)
 
 
-def _multiple(p):
+def _restarted(p):
+    """The solution from the warm start's multiple-shooting solution (multiple.resolve),
+    or None where there is none or it fails."""
     if p.warm is not None and p.warm.restart is not None:
         try:
             sol = multiple.resolve(p.pd, p.eps2, p.warm.restart, p.n_steps, p.deadline,
@@ -156,8 +158,13 @@ def _multiple(p):
             if velocity_excess(p.pd, sol.motion, p.tol) is None:
                 return sol
         except PmpFailure:
-            pass                    # from the seed, as without a warm start
-    return _from_seed(p, *p.seed())
+            pass
+    return None
+
+
+def _multiple(p):
+    # from the seed where the warm start fails, as without one
+    return _restarted(p) or _from_seed(p, *p.seed())
 
 
 def _finer(p):
@@ -169,6 +176,9 @@ def _in_pieces(p):
     # 999-waypoint walk's 10,251 intervals): from the coarse seeds, pieces at sharp turns
     # failed that converge from it (the built-in arm's 200-waypoint walk of seed 3 at
     # eps = 0.1, its 999-waypoint walk)
+    sol = _restarted(p)     # a warm start's whole-path solution first, as in _multiple
+    if sol is not None:
+        return sol
     guess, arcs = p.seed(None)
     return pieces.solve(p.pd, p.eps2, guess, arcs, SEGMENTS, p.n_steps, p.deadline, p.tol,
                         singular=multiple.singular_points(p.pd, guess))
@@ -232,17 +242,21 @@ class Rung:
     alone: bool = False    # single shooting: one shot over the whole path
 
 
-# the ladder, in order: single shooting (fast, when no velocity limit can bind); multiple
-# shooting from a coarse direct seed, with the seed's velocity arcs and cut at the singular
-# points it passes; the same from a finer seed; on a long path, in pieces whose ends'
-# speeds Newton finds (pieces), from the direct solution on the whole grid; velocity arcs
-# phase by phase; the paper's continuation in eps. (Where all fail, the planner shoots
-# once more from its direct answer: from_direct.)
+# the ladder, in order: single shooting (fast, when no velocity limit can bind); on a long
+# path, multiple shooting in pieces whose ends' speeds Newton finds (pieces), from the
+# direct solution on the whole grid (before the whole-path rungs: where those fail on a
+# long path they fail slowly, the built-in arm's 999-waypoint walk 35 s for the two;
+# where they converge, pieces converged too, to the same cost within 2e-9, on the 45
+# built-in walks and 252 unseen-arm requests measured, sometimes slower: docs/method.md);
+# multiple shooting from a coarse direct seed, with the seed's velocity arcs and cut at
+# the singular points it passes; the same from a finer seed; velocity arcs phase by
+# phase; the paper's continuation in eps. (Where all fail, the planner shoots once more
+# from its direct answer: from_direct.)
 RUNGS = (
     Rung('single shooting', _single, lambda p: not p.velocity_limited, alone=True),
+    Rung('multiple shooting in pieces', _in_pieces, lambda p: p.long),
     Rung('multiple shooting', _multiple, lambda p: True),
     Rung('multiple shooting on a finer seed', _finer, lambda p: True),
-    Rung('multiple shooting in pieces', _in_pieces, lambda p: p.long),
     Rung('velocity arcs phase by phase', _phases, lambda p: p.velocity_limited),
     Rung('continuation', _continuation, lambda p: not p.velocity_limited, alone=True),
 )

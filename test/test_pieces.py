@@ -198,6 +198,48 @@ def test_a_pieces_end_slopes_are_those_of_its_solutions(walk60):
     assert np.all(S[:, 0] == 0) and np.all(S[:, 1] != 0)
 
 
+def test_the_cuts_hessian_is_that_of_the_jumps(walk60, monkeypatch):
+    """pieces._hessian (from the pieces' end slopes) against central differences of the
+    gradient (the jumps at the cuts over 2 sd) with each cut's x moved by 1e-4 and the two
+    pieces next to it solved again: the Newton step on the cuts depends on it. From slopes
+    at Jacobians at the solutions, to the differences' own error; from the Jacobians the
+    pieces' Newton last used (the planner's), to 1.5e-3 here (1e-2 asked)."""
+    pd, seed = walk60
+    eps2 = 0.01
+    arcs = multiple.solved_arcs(seed, seed_arcs(pd, seed))
+    solver = pieces._Pieces(pd, eps2, seed, arcs, 64, 2000, None, 1e-6, 6)
+    cuts = pieces._layout(pd, seed, solver.avoided, solver.h, [])
+    cuts, res = pieces._first(solver, cuts)
+    C = cuts.count
+    assert C >= 2
+    G = pieces._gradient(cuts, res)
+    diff = np.empty((C, C))
+    for c in range(C):
+        d = 1e-4 * cuts.x[c]
+        G_pm = []
+        for sign in (1, -1):
+            x = cuts.x.copy()
+            x[c] += sign * d
+            moved = pieces._solve_all(solver, cuts, x, res, which=set(cuts.sides(c)))
+            G_pm.append(pieces._gradient(cuts, moved, x))
+        diff[:, c] = (G_pm[0] - G_pm[1]) / (2 * d)
+    scale = np.max(np.abs(np.diag(diff)))
+    # tridiagonal: a cut's jump does not move with a cut two pieces away
+    assert np.all(np.abs(np.triu(diff, 2)) < 1e-9 * scale)
+
+    def hessian():
+        H, bad = pieces._hessian(solver, cuts, res, G)
+        assert not bad
+        return np.diag(H[1]) + np.diag(H[0, 1:], 1) + np.diag(H[0, 1:], -1)
+    last = hessian()
+    assert np.max(np.abs(last - diff)) < 1e-2 * scale, (last, diff)
+    monkeypatch.setattr(pieces._Pieces, 'slopes', lambda self, sol, start, end:
+                        multiple.end_slopes(pd, self.rpd, eps2, sol.warm, 2000, None, start,
+                                            end, fresh=True))
+    fresh = hessian()
+    assert np.max(np.abs(fresh - diff)) < 3e-5 * scale, (fresh, diff)
+
+
 @pytest.mark.parametrize('n', [1, 2, 5])
 def test_the_cuts_newton_step_solves_the_banded_system(n):
     """pieces._newton_step on the tridiagonal Hessian in upper banded storage, for one cut

@@ -240,6 +240,46 @@ def test_the_cuts_hessian_is_that_of_the_jumps(walk60, monkeypatch):
     assert np.max(np.abs(fresh - diff)) < 3e-5 * scale, (fresh, diff)
 
 
+def test_a_solution_in_pieces_restarts_at_another_eps(walk60, monkeypatch):
+    """pieces.resolve (the time_factor search's step from one plan to the next): from the
+    solution in pieces at eps^2 = 0.01 (its Restart), the optimum at 0.012, the same
+    within 1e-9 as the one solved in pieces from that eps's own seed and as the whole-path
+    solve. Through the planner, a time_factor request on
+    a path this long is planned in pieces, each plan after the first restarted so, and its
+    answer is the optimum in pieces from the seed at the eps it found."""
+    pd, seed = walk60
+    sol = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
+                       singular=multiple.singular_points(pd, seed))
+    assert isinstance(sol.restart, pieces.Restart)
+    again = pieces.resolve(pd, 0.012, sol.restart)
+    seed_12 = solve_on_nodes(pd, 0.012 ** 0.5, None)
+    cold = pieces.solve(pd, 0.012, seed_12, seed_arcs(pd, seed_12), 64,
+                        singular=multiple.singular_points(pd, seed_12))
+    whole = multiple.solve(pd, 0.012, seed_12, seed_arcs(pd, seed_12), 64,
+                           singular=multiple.singular_points(pd, seed_12))
+    J = [s.duration + 0.012 * s.energy for s in (again, cold, whole)]
+    assert abs(J[0] / J[1] - 1) < 1e-9 and abs(J[0] / J[2] - 1) < 1e-9, J
+    assert again.residual < 1e-6
+
+    arm_path = _walk(60, 1)
+    calls = []
+    real = pieces.resolve
+    monkeypatch.setattr(pieces, 'resolve', lambda *a, **k: calls.append(1) or real(*a, **k))
+    from te_planner.model import RobotModel
+    arm = RobotModel.builtin()
+    r = Planner(arm).plan(arm.joint_names, arm_path, 0.0, 'pmp',
+                          PlannerSettings(time_factor=3.0, planning_timeout=60.0))
+    assert r.success and r.method == 'pmp' and ' pieces (' in r.diagnostics['shooting'], \
+        r.message
+    plans = int(r.message.split('x time-optimal (')[1].split(' plan')[0])
+    assert plans >= 2 and len(calls) == plans - 1, (plans, calls, r.message)
+    eps2 = r.epsilon ** 2
+    seed_f = solve_on_nodes(pd, eps2 ** 0.5, None)
+    ref = pieces.solve(pd, eps2, seed_f, seed_arcs(pd, seed_f), 64,
+                       singular=multiple.singular_points(pd, seed_f))
+    assert abs(r.cost / (ref.duration + eps2 * ref.energy) - 1) < 1e-7, (r.cost, eps2)
+
+
 @pytest.mark.parametrize('n', [1, 2, 5])
 def test_the_cuts_newton_step_solves_the_banded_system(n):
     """pieces._newton_step on the tridiagonal Hessian in upper banded storage, for one cut

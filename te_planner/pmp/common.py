@@ -88,7 +88,7 @@ class PmpSolution:
     continuation: list = field(default_factory=list)
     method: str = 'single shooting'
     failed: list = field(default_factory=list)     # reasons of the rungs tried before
-    restart: object = None     # multiple.Warm: multiple shooting's state, for a nearby eps
+    restart: object = None     # multiple.Warm or pieces.Restart: the state, for a nearby eps
 
     @property
     def duration(self):

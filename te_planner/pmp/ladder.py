@@ -52,6 +52,7 @@ class Problem:
     seed_time: float = 0.0      # [s] spent on the seed
     warm: object = None         # a PmpSolution of the same path at a nearby eps, or None
     profile: object = None      # the TOPP-RA GridMotion of pd, or None
+    restarted: bool = False     # whether warm's restart has been tried (_restarted)
     _seed: dict = field(default_factory=dict)
 
     def seed(self, intervals=SEED_INTERVALS):
@@ -149,16 +150,21 @@ def _single(p):
 
 
 def _restarted(p):
-    """The solution from the warm start's multiple-shooting solution (multiple.resolve),
-    or None where there is none or it fails."""
-    if p.warm is not None and p.warm.restart is not None:
-        try:
-            sol = multiple.resolve(p.pd, p.eps2, p.warm.restart, p.n_steps, p.deadline,
-                                   p.tol)
-            if velocity_excess(p.pd, sol.motion, p.tol) is None:
-                return sol
-        except PmpFailure:
-            pass
+    """The solution from the warm start's multiple-shooting solution, whole
+    (multiple.resolve) or in pieces (pieces.resolve), or None where there is none or it
+    fails; tried once per problem (the rungs in pieces and multiple shooting both start
+    with it)."""
+    if p.warm is None or p.warm.restart is None or p.restarted:
+        return None
+    p.restarted = True
+    restart = p.warm.restart
+    resolve = pieces.resolve if isinstance(restart, pieces.Restart) else multiple.resolve
+    try:
+        sol = resolve(p.pd, p.eps2, restart, p.n_steps, p.deadline, p.tol)
+        if velocity_excess(p.pd, sol.motion, p.tol) is None:
+            return sol
+    except PmpFailure:
+        pass
     return None
 
 
@@ -176,7 +182,7 @@ def _in_pieces(p):
     # 999-waypoint walk's 10,251 intervals): from the coarse seeds, pieces at sharp turns
     # failed that converge from it (the built-in arm's 200-waypoint walk of seed 3 at
     # eps = 0.1, its 999-waypoint walk)
-    sol = _restarted(p)     # a warm start's whole-path solution first, as in _multiple
+    sol = _restarted(p)     # a warm start's solution first, as in _multiple
     if sol is not None:
         return sol
     guess, arcs = p.seed(None)

@@ -72,8 +72,10 @@ class _Pieces:
     """The pieces' solver: cold from the seed (multiple._piece), warm from a piece's last
     solution (multiple.again), the first where the second fails."""
 
-    def __init__(self, pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine):
+    def __init__(self, pd, eps2, guess, arcs, n_seg, n_steps, deadline, tol, max_refine,
+                 fresh=False):
         self.pd, self.eps2, self.guess, self.arcs = pd, eps2, guess, arcs
+        self.fresh = fresh
         self.n_seg, self.n_steps, self.deadline, self.tol = n_seg, n_steps, deadline, tol
         self.max_refine = max_refine
         self.h = float(np.max(np.diff(guess.s)))
@@ -111,10 +113,10 @@ class _Pieces:
             return self.cold(start, end)
 
     def slopes(self, sol, start, end):
-        """multiple.end_slopes of the converged piece sol from start to end (from the last
-        Jacobian of its Newton)."""
+        """multiple.end_slopes of the converged piece sol from start to end: from the last
+        Jacobian of its Newton, or (fresh) one at its solution."""
         return multiple.end_slopes(self.pd, self.rpd, self.eps2, sol.warm, self.n_steps,
-                                   self.deadline, start, end)
+                                   self.deadline, start, end, fresh=self.fresh)
 
     def solve(self, start, end, old=None):
         """The piece from start to end ((s, sd) or None: rest), from old (a _Solved of the
@@ -410,6 +412,11 @@ def _solve_cut(pd, eps2, guess, solver, singular, tol):
     if not cuts.count:
         raise PmpFailure('the path has no room for a cut')
     cuts, res = _first(solver, cuts)
+    return _on_cuts(pd, eps2, guess, solver, cuts, res, singular, tol)
+
+
+def _on_cuts(pd, eps2, guess, solver, cuts, res, singular, tol):
+    """Newton on the cuts' speeds from the pieces res solved at them: the PmpSolution."""
     ls = multiple.lam2_scale(pd, eps2, float(np.max(np.abs(guess.a))) + 1e-9)
     splits, H, last = 0, None, np.inf
     for _ in range(MAX_STEPS + MAX_SPLITS):
@@ -468,11 +475,12 @@ def _solve_cut(pd, eps2, guess, solver, singular, tol):
         res = trial
     else:
         raise PmpFailure(f'Newton on the cuts did not converge (jump {merit:.2e})')
-    return _solution(pd, eps2, cuts, res, singular, merit, solver.shots)
+    return _solution(pd, eps2, cuts, res, singular, merit, solver)
 
 
-def _solution(pd, eps2, cuts, res, singular, merit, shots):
-    """The PmpSolution of the converged pieces, bridged through the singular points."""
+def _solution(pd, eps2, cuts, res, singular, merit, solver):
+    """The PmpSolution of the converged pieces, bridged through the singular points, with
+    its Restart."""
     parts = []
     for k, sol in enumerate(res):
         parts += sol.parts
@@ -485,9 +493,52 @@ def _solution(pd, eps2, cuts, res, singular, merit, shots):
             if s_b > s_a:
                 parts.append(multiple._bridge(pd, eps2, point, s_a, s_b))
     name = multiple._method(sum(r.segments for r in res), sum(r.arcs for r in res), singular)
-    return PmpSolution(motion=shot_motion(pd, eps2, *join(parts)), lam1=res[0].lo,
-                       lam2=initial_costate(pd, eps2)[0],
-                       residual=max([merit] + [r.merit for r in res]),
-                       max_abs_H=max(r.hmax for r in res), shots=shots,
-                       method=name.replace('multiple shooting',
-                                           f'multiple shooting in {cuts.pieces} pieces', 1))
+    sol = PmpSolution(motion=shot_motion(pd, eps2, *join(parts)), lam1=res[0].lo,
+                      lam2=initial_costate(pd, eps2)[0],
+                      residual=max([merit] + [r.merit for r in res]),
+                      max_abs_H=max(r.hmax for r in res), shots=solver.shots,
+                      method=name.replace('multiple shooting',
+                                          f'multiple shooting in {cuts.pieces} pieces', 1))
+    sol.restart = Restart(cuts, [r.warm for r in res], list(singular), solver.guess,
+                          solver.arcs, solver.n_seg, solver.max_refine)
+    return sol
+
+
+@dataclass
+class Restart:
+    """
+    A converged solution in pieces, to start the same path at a nearby eps from (resolve;
+    PmpSolution.restart): its cuts, each piece's multiple.Warm, the singular points it was
+    cut at, and its solver's seed (guess, arcs, n_seg, max_refine: for a piece solved from
+    the seed on the way).
+    """
+
+    cuts: object
+    warms: list
+    singular: list
+    guess: object
+    arcs: list
+    n_seg: int
+    max_refine: int
+
+
+def resolve(pd, eps2, restart, n_steps=2000, deadline=None, tol=1e-6):
+    """
+    The optimum at eps2 from ``restart``, the same path's solution in pieces at a nearby
+    eps (what the time_factor search needs between its plans, as multiple.resolve for a
+    whole-path solution): each piece from its Warm at the same cuts and speeds
+    (multiple.again, lam2 scaled with eps^2), then Newton on the cuts as in solve.
+    PmpFailure where a piece fails there or Newton on the cuts does (the caller solves from
+    the seed); the velocity limits are the caller's to check.
+    """
+    r = restart
+    # the pieces' Newton goes on from their Jacobians at the other eps: slopes from those
+    # slowed Newton on the cuts to a step's 0.15-0.2 (the built-in arm's 100-waypoint walk
+    # of seed 3 at time_factor 3, six steps a plan)
+    solver = _Pieces(pd, eps2, r.guess, r.arcs, r.n_seg, n_steps, deadline, tol, r.max_refine,
+                     fresh=True)
+    res = [solver.again(w, *r.cuts.piece(k)) for k, w in enumerate(r.warms)]
+    try:
+        return _on_cuts(pd, eps2, r.guess, solver, r.cuts, res, r.singular, tol)
+    except multiple._NotThrough:
+        raise PmpFailure('the optimum passes below a singular point it was cut at') from None

@@ -18,6 +18,10 @@ from conftest import direct_converged_fine
 from test_reversal import _check_smooth_samples, _walk
 
 
+def _not_joined(*args):
+    raise pieces.PmpFailure('not joined (the test)')
+
+
 def _walk_problem(arm, k, seed, eps):
     """The path dynamics of the built-in arm's walk on the planner's grid and its direct
     solution on that whole grid (the seed the planner's last shot starts from)."""
@@ -33,7 +37,7 @@ def walk60(arm):
     return _walk_problem(arm, 60, 1, 0.1)
 
 
-def test_pieces_agree_with_the_whole_path_solve(walk60):
+def test_pieces_agree_with_the_whole_path_solve(walk60, monkeypatch):
     """Two formulations of one optimum: the whole path's junctions solved at once, and the
     pieces' speeds at the cuts found by Newton on their total cost, each piece solved
     alone. The costs agree to 1e-9 (both converge to 1e-6 in lam2, the cost's error is
@@ -44,6 +48,7 @@ def test_pieces_agree_with_the_whole_path_solve(walk60):
     arcs = seed_arcs(pd, seed)
     singular = multiple.singular_points(pd, seed)
     whole = multiple.solve(pd, eps2, seed, arcs, 64, singular=singular)
+    monkeypatch.setattr(pieces, '_joined', _not_joined)     # Newton on the cuts
     cut = pieces.solve(pd, eps2, seed, arcs, 64, singular=singular)
     assert cut.method.startswith('multiple shooting in ') and ' pieces (' in cut.method
     assert int(cut.method.split()[3]) >= 2, cut.method
@@ -109,7 +114,7 @@ def test_a_walk_no_whole_path_solve_converges_on_is_planned_in_pieces(arm):
     settings = PlannerSettings(planning_timeout=60.0, sample_period=1e-4, max_points=200000)
     r = Planner(arm).plan(arm.joint_names, w, 0.1, 'pmp', settings)
     assert r.success and r.method == 'pmp', r.message
-    assert ' pieces (' in r.diagnostics['shooting'], r.message
+    assert ' pieces' in r.diagnostics['shooting'], r.message
     assert 'before it' not in r.message, r.message
     costs, limit, order = direct_converged_fine(arm, w, 0.01)
     assert order > 1.5 and np.all(np.diff(costs) < 0), (costs, order)
@@ -139,6 +144,7 @@ def test_a_failing_piece_is_cut_and_the_optimum_is_the_same(walk60, walk60_whole
     the middle of its last solution (_cut_failing, multiple.split_warm). Either way the
     answer is the optimum (the whole-path solve's, to 1e-9), in more pieces."""
     pd, seed = walk60
+    monkeypatch.setattr(pieces, '_joined', _not_joined)     # Newton on the cuts
     plain = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
                          singular=multiple.singular_points(pd, seed))
     s_fail = 0.5 * pd.length
@@ -240,6 +246,25 @@ def test_the_cuts_hessian_is_that_of_the_jumps(walk60, monkeypatch):
     assert np.max(np.abs(fresh - diff)) < 3e-5 * scale, (fresh, diff)
 
 
+def test_pieces_joined_are_the_whole_path_solution(walk60, walk60_whole):
+    """Where Newton on the whole path converges from the pieces solved from the seed, joined
+    (multiple.join_warms: each cut and each piece's meeting a fixed junction), that is the
+    answer: the whole-path optimum within 1e-9, and it restarts at another eps whole (multiple.resolve: the optimum at 0.012
+    within 1e-9 of the whole-path solve from that eps's seed)."""
+    pd, seed = walk60
+    joined = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
+                          singular=multiple.singular_points(pd, seed))
+    assert joined.method.startswith('multiple shooting in ') and ', joined (' in joined.method
+    assert abs(_cost(joined) / walk60_whole - 1) < 1e-9, (_cost(joined), walk60_whole)
+    assert joined.residual < 1e-6 and isinstance(joined.restart, multiple.Warm)
+    again = multiple.resolve(pd, 0.012, joined.restart)
+    seed_12 = solve_on_nodes(pd, 0.012 ** 0.5, None)
+    whole = multiple.solve(pd, 0.012, seed_12, seed_arcs(pd, seed_12), 64,
+                           singular=multiple.singular_points(pd, seed_12))
+    J = [s.duration + 0.012 * s.energy for s in (again, whole)]
+    assert abs(J[0] / J[1] - 1) < 1e-9, J
+
+
 def test_a_solution_in_pieces_restarts_at_another_eps(walk60, monkeypatch):
     """pieces.resolve (the time_factor search's step from one plan to the next): from the
     solution in pieces at eps^2 = 0.01 (its Restart), the optimum at 0.012, the same
@@ -248,6 +273,8 @@ def test_a_solution_in_pieces_restarts_at_another_eps(walk60, monkeypatch):
     a path this long is planned in pieces, each plan after the first restarted so, and its
     answer is the optimum in pieces from the seed at the eps it found."""
     pd, seed = walk60
+    # (the pieces not joined into the whole path, which converges here: test below)
+    monkeypatch.setattr(pieces, '_joined', _not_joined)
     sol = pieces.solve(pd, 0.01, seed, seed_arcs(pd, seed), 64,
                        singular=multiple.singular_points(pd, seed))
     assert isinstance(sol.restart, pieces.Restart)
@@ -262,7 +289,7 @@ def test_a_solution_in_pieces_restarts_at_another_eps(walk60, monkeypatch):
     assert again.residual < 1e-6
 
     arm_path = _walk(60, 1)
-    calls = []
+    calls = []      # (the pieces still not joined: a walk whose whole path stalls)
     real = pieces.resolve
     monkeypatch.setattr(pieces, 'resolve', lambda *a, **k: calls.append(1) or real(*a, **k))
     from te_planner.model import RobotModel

@@ -1823,3 +1823,47 @@ def _forward_time(L, t, y, dy, u, arc):
     arc[arc == K.LOWER] = K.UPPER
     arc[up] = K.LOWER
     return t, y, dy, -u, arc
+
+
+def join_warms(pd, rpd, eps2, warms, ends, n_steps, deadline):
+    """
+    The whole path's multiple-shooting problem made of the converged pieces of a path cut
+    at free cuts, from rest to rest: warms, the Warm of each piece in order; ends, its
+    (start, end) states ((s, sd) at a cut; None at rest: the first piece's start and the
+    last one's end). Each cut becomes a fixed junction (its speed, and lam2 the next
+    piece's at its start), and so does each piece's meeting but the last one's (its speed
+    and lam2 those of the forward arrival there): the segment from a meeting to the cut,
+    shot backwards in the piece, is shot forwards here. Returns (problem, Z, zscale,
+    rscale, lam2_z, lam2_r); at converged pieces the residual left is the costate jump at
+    each cut (and RK4's difference of the segments now shot forwards).
+    """
+    if ends[0][0] is not None or ends[-1][1] is not None:
+        raise ValueError('the joined pieces must start and end at rest')
+    nodes, Z, zs, rs, lz, lr = [], [], [], [], [], []
+    last = len(warms) - 1
+    for k, (w, (start, end)) in enumerate(zip(warms, ends)):
+        if k == 0:
+            Z.append(w.Z[:1]), zs.append(w.zscale[:1]), lz.append(w.lam2_z[:1])
+        else:                                   # the cut: a fixed junction
+            nodes.append((float(start[0]), FIXED, -1))
+            Z.append([start[1], w.Z[0]]), zs.append([start[1], w.zscale[0]])
+            rs.append([start[1], w.zscale[0]])
+            lz.append([False, True]), lr.append([False, True])
+        nodes += w.nodes
+        Z.append(w.Z[1:-1]), zs.append(w.zscale[1:-1]), lz.append(w.lam2_z[1:-1])
+        rs.append(w.rscale[:-2]), lr.append(w.lam2_r[:-2])
+        rs.append(w.rscale[-2:]), lr.append(w.lam2_r[-2:])
+        if k == last:
+            Z.append(w.Z[-1:]), zs.append(w.zscale[-1:]), lz.append(w.lam2_z[-1:])
+            break
+        # the meeting: a fixed junction at the forward arrival there
+        prob = _Problem(pd, rpd, eps2, w.nodes, w.T / n_steps, 3 * n_steps + 100, deadline,
+                        start, end)
+        arr = prob.shoot(prob.arrays(w.Z))[prob.M - 2]
+        if not prob.reached(arr[None])[0]:
+            raise PmpFailure('a converged piece does not reach its meeting')
+        Z.append([arr[2], arr[5]]), zs.append(w.rscale[-2:]), lz.append(w.lam2_r[-2:])
+    prob = _Problem(pd, rpd, eps2, nodes, warms[0].T / n_steps, 3 * n_steps + 100, deadline)
+    Z, zs, rs = (np.concatenate([np.asarray(v, float) for v in x]) for x in (Z, zs, rs))
+    lz, lr = (np.concatenate([np.asarray(v, bool) for v in x]) for x in (lz, lr))
+    return prob, Z, zs, rs, lz, lr

@@ -43,6 +43,7 @@ FIRST_SPLITS = 8       # rounds of cutting the pieces that fail from the seed
 MAX_SPLITS = 32        # cuts added on the way, in all
 MAX_STEPS = 20         # Newton steps on the cuts
 TRIAL_HALVINGS = 3     # a step whose trial pieces fail this many times in a row cuts them
+JOIN_JACOBIANS = 2     # Jacobians of Newton on the joined pieces without halving its merit
 LINE_HALVINGS = 6      # a step whose cost does not fall after this many halvings: no descent
 
 
@@ -412,7 +413,44 @@ def _solve_cut(pd, eps2, guess, solver, singular, tol):
     if not cuts.count:
         raise PmpFailure('the path has no room for a cut')
     cuts, res = _first(solver, cuts)
+    if not cuts.bridges:
+        # the whole path's Newton from the pieces joined: where it converges, the optimum
+        # without Newton on the cuts
+        try:
+            return _joined(solver, cuts, res, tol)
+        except PmpFailure:
+            pass
     return _on_cuts(pd, eps2, guess, solver, cuts, res, singular, tol)
+
+
+def _joined(solver, cuts, res, tol):
+    """The whole path's multiple shooting from the converged pieces joined
+    (multiple.join_warms): a PmpSolution (restarted whole), PmpFailure where its Newton
+    does not converge within JOIN_JACOBIANS Jacobians without halving its merit or its
+    motion fails the checks."""
+    pd, eps2 = solver.pd, solver.eps2
+    warms = [r.warm for r in res]
+    prob, Z, zscale, rscale, lz, lr = multiple.join_warms(
+        pd, solver.rpd, eps2, warms, [cuts.piece(k) for k in range(cuts.pieces)],
+        solver.n_steps, solver.deadline)
+    prob, Z, zscale, rscale, J, out, merit = multiple._newton(
+        prob, Z, zscale, rscale, 1e-3 * tol, keep_junctions=True, stall=tol,
+        max_iter=JOIN_JACOBIANS)
+    if not merit < tol:
+        raise PmpFailure(f'the joined pieces stall at a junction residual of {merit:.2e}')
+    w = warms[0]
+    parts, hmax = multiple._strict_parts(prob, Z, out, w.u_scale)
+    if multiple.parts_over(pd, eps2, parts, tol):
+        raise PmpFailure('the joined motion breaks a velocity limit')
+    sol = PmpSolution(motion=shot_motion(pd, eps2, *join(parts)), lam1=float(Z[0]),
+                      lam2=prob.lam2_0, residual=merit, max_abs_H=hmax,
+                      shots=solver.shots + prob.shots,
+                      method=multiple._method(prob.M, multiple._entries(prob)).replace(
+                          'multiple shooting', f'multiple shooting in {cuts.pieces} pieces, '
+                          'joined', 1))
+    sol.restart = multiple.Warm(nodes=prob.nodes, Z=Z, J=J, zscale=zscale, rscale=rscale,
+                                lam2_z=lz, lam2_r=lr, T=w.T, eps2=eps2, u_scale=w.u_scale)
+    return sol
 
 
 def _on_cuts(pd, eps2, guess, solver, cuts, res, singular, tol):

@@ -19,6 +19,11 @@ from the slopes of each piece's end costates in its end speeds (multiple.end_slo
 implicit function theorem on its junction conditions, with the last Jacobian of its
 Newton) and a line search on J, converges from the seed's speeds in a few steps.
 
+Before that, the pieces solved from the seed are joined into the whole path's
+multiple-shooting problem (multiple.join_warms) and Newton tried on it for a few
+Jacobians (_joined): at the pieces' solutions its residual is only the jumps at the cuts,
+and where it converges that is the answer, whose restart is a whole-path one.
+
 A piece that fails from the seed is cut again at its thirds (of the seed's time); one that
 fails on the way (in its end slopes or a trial step) is cut at its solution's middle,
 where the new cut's speed is that solution's and its jump zero. Singular points
@@ -425,9 +430,9 @@ def _solve_cut(pd, eps2, guess, solver, singular, tol):
 
 def _joined(solver, cuts, res, tol):
     """The whole path's multiple shooting from the converged pieces joined
-    (multiple.join_warms): a PmpSolution (restarted whole), PmpFailure where its Newton
-    does not converge within JOIN_JACOBIANS Jacobians without halving its merit or its
-    motion fails the checks."""
+    (multiple.join_warms): a PmpSolution (its restart a whole-path Warm); PmpFailure where
+    its Newton does not converge within JOIN_JACOBIANS Jacobians without halving its
+    merit or its motion fails the checks."""
     pd, eps2 = solver.pd, solver.eps2
     warms = [r.warm for r in res]
     prob, Z, zscale, rscale, lz, lr = multiple.join_warms(

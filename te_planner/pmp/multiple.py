@@ -1606,6 +1606,13 @@ def resolve(pd, eps2, warm, n_steps=2000, deadline=None, tol=1e-6):
     return _finish(*again(pd, pd.reversed(), eps2, warm, n_steps, deadline, tol))
 
 
+def _fine(pd, rpd, eps2, nodes, T, n_steps, deadline, start=None, end=None):
+    """The _Problem of nodes with the fine pass's steps: T / n_steps (T the seed's
+    duration), at most 3 n_steps + 100 a segment (the coarse pass's cap, _solve_arcs)."""
+    return _Problem(pd, rpd, eps2, nodes, T / n_steps, 3 * n_steps + 100, deadline, start,
+                    end)
+
+
 def again(pd, rpd, eps2, warm, n_steps, deadline, tol, start=None, end=None):
     """
     Newton from ``warm`` (a converged Warm) on the same junctions, at eps2 (its unknowns
@@ -1614,8 +1621,7 @@ def again(pd, rpd, eps2, warm, n_steps, deadline, tol, start=None, end=None):
     rpd: pd.reversed(). PmpFailure where Newton does not converge.
     """
     k = eps2 / warm.eps2
-    prob = _Problem(pd, rpd, eps2, warm.nodes, warm.T / n_steps, 3 * n_steps + 100,
-                    deadline, start, end)
+    prob = _fine(pd, rpd, eps2, warm.nodes, warm.T, n_steps, deadline, start, end)
     zscale = np.where(warm.lam2_z, k * warm.zscale, warm.zscale)
     rscale = np.where(warm.lam2_r, k * warm.rscale, warm.rscale)
     Z = np.where(warm.lam2_z, k * warm.Z, warm.Z)
@@ -1636,8 +1642,7 @@ def end_slopes(pd, rpd, eps2, warm, n_steps, deadline, start, end, fresh=False):
     Newton used, at a nearby iterate), or (fresh) one at warm.Z. PmpFailure where a shot
     fails. warm: the converged Warm of the piece from start to end (again, _piece).
     """
-    prob = _Problem(pd, rpd, eps2, warm.nodes, warm.T / n_steps, 3 * n_steps + 100,
-                    deadline, start, end)
+    prob = _fine(pd, rpd, eps2, warm.nodes, warm.T, n_steps, deadline, start, end)
     Z = warm.Z
     R, out = prob.residual(Z)
     if R is None:
@@ -1857,13 +1862,12 @@ def join_warms(pd, rpd, eps2, warms, ends, n_steps, deadline):
             Z.append(w.Z[-1:]), zs.append(w.zscale[-1:]), lz.append(w.lam2_z[-1:])
             break
         # the meeting: a fixed junction at the forward arrival there
-        prob = _Problem(pd, rpd, eps2, w.nodes, w.T / n_steps, 3 * n_steps + 100, deadline,
-                        start, end)
+        prob = _fine(pd, rpd, eps2, w.nodes, w.T, n_steps, deadline, start, end)
         arr = prob.shoot(prob.arrays(w.Z))[prob.M - 2]
         if not prob.reached(arr[None])[0]:
             raise PmpFailure('a converged piece does not reach its meeting')
         Z.append([arr[2], arr[5]]), zs.append(w.rscale[-2:]), lz.append(w.lam2_r[-2:])
-    prob = _Problem(pd, rpd, eps2, nodes, warms[0].T / n_steps, 3 * n_steps + 100, deadline)
+    prob = _fine(pd, rpd, eps2, nodes, warms[0].T, n_steps, deadline)
     Z, zs, rs = (np.concatenate([np.asarray(v, float) for v in x]) for x in (Z, zs, rs))
     lz, lr = (np.concatenate([np.asarray(v, bool) for v in x]) for x in (lz, lr))
     return prob, Z, zs, rs, lz, lr

@@ -38,7 +38,8 @@ import numpy as np
 from scipy.linalg import LinAlgError, solveh_banded
 
 from . import multiple
-from .common import PmpFailure, PmpSolution, initial_costate, join, shot_motion
+from .common import (PmpFailure, PmpSolution, initial_costate, join, shot_motion,
+                     velocity_excess)
 
 PIECE_GROWTH = 256.0   # e-folds of multiple.growth a piece spans at most (the built-in arm's
                        # 30-waypoint walk of 0.05 rad steps, which multiple.solve solves
@@ -109,27 +110,19 @@ class _Pieces:
             raise PmpFailure('the piece breaks a velocity limit')
         return _Solved.of(prob, Z, merit, warm, parts, hmax, self.eps2)
 
-    def half(self, warm, start, end):
-        """A half of a piece cut at a junction (multiple.split_warm): from warm, else cold
-        (a half whose Newton from the cut fails: the built-in arm's 200-waypoint walk of seed
-        3 at eps = 0.1, 'no descent' at a junction residual of 9e-5)."""
-        try:
-            return self.again(warm, start, end)
-        except PmpFailure:
-            return self.cold(start, end)
-
     def slopes(self, sol, start, end):
         """multiple.end_slopes of the converged piece sol from start to end: from the last
         Jacobian of its Newton, or (fresh) one at its solution."""
         return multiple.end_slopes(self.pd, self.rpd, self.eps2, sol.warm, self.n_steps,
                                    self.deadline, start, end, fresh=self.fresh)
 
-    def solve(self, start, end, old=None):
-        """The piece from start to end ((s, sd) or None: rest), from old (a _Solved of the
-        same piece with other end states) if given; PmpFailure if it fails."""
-        if old is not None:
+    def solve(self, start, end, warm=None):
+        """The piece from start to end ((s, sd) or None: rest), from warm (a converged Warm
+        of the same junctions with other end states) if given, else or where that fails
+        from the seed; PmpFailure if it fails."""
+        if warm is not None:
             try:
-                return self.again(old.warm, start, end)
+                return self.again(warm, start, end)
             except PmpFailure:
                 pass
         return self.cold(start, end)
@@ -262,7 +255,7 @@ def _solve_all(solver, cuts, x=None, old=None, which=None):
         start, end = cuts.piece(k, x)
         try:
             prev = None if old is None else old[k]
-            res[k] = solver.solve(start, end, prev if isinstance(prev, _Solved) else None)
+            res[k] = solver.solve(start, end, prev.warm if isinstance(prev, _Solved) else None)
         except PmpFailure as exc:
             res[k] = exc
     return res
@@ -309,7 +302,7 @@ def _middle(sol):
 
 def _cut_failing(solver, cuts, res, bad):
     """The pieces bad cut at a junction in the middle of their current solutions res: the
-    two halves of each from its converged unknowns (multiple.split_warm; _Pieces.half), the
+    two halves of each from its converged unknowns (multiple.split_warm; _Pieces.solve), the
     new cut's speed the solution's there and its jump zero: (cuts, res); PmpFailure where a
     piece has no such junction or a half fails."""
     for k in sorted(bad, reverse=True):
@@ -319,7 +312,10 @@ def _cut_failing(solver, cuts, res, bad):
         left, right, mid = multiple.split_warm(res[k].warm, i)
         start, end = cuts.piece(k)
         new = cuts.cut(k, mid[0], mid[1] ** 2)
-        halves = [solver.half(left, start, mid), solver.half(right, mid, end)]
+        # each half from its part of the solution, else from the seed (a half whose Newton
+        # from the cut fails: the built-in arm's 200-waypoint walk of seed 3 at eps = 0.1,
+        # 'no descent' at a junction residual of 9e-5)
+        halves = [solver.solve(start, mid, left), solver.solve(mid, end, right)]
         cuts, res = new, res[:k] + halves + res[k + 1:]
     return cuts, res
 
@@ -444,17 +440,14 @@ def _joined(solver, cuts, res, tol):
     if not merit < tol:
         raise PmpFailure(f'the joined pieces stall at a junction residual of {merit:.2e}')
     w = warms[0]
-    parts, hmax = multiple._strict_parts(prob, Z, out, w.u_scale)
-    if multiple.parts_over(pd, eps2, parts, tol):
+    sol = multiple._finish(prob, Z, out, merit, multiple.Warm(
+        nodes=prob.nodes, Z=Z, J=J, zscale=zscale, rscale=rscale, lam2_z=lz, lam2_r=lr,
+        T=w.T, eps2=eps2, u_scale=w.u_scale))
+    if velocity_excess(pd, sol.motion, tol) is not None:
         raise PmpFailure('the joined motion breaks a velocity limit')
-    sol = PmpSolution(motion=shot_motion(pd, eps2, *join(parts)), lam1=float(Z[0]),
-                      lam2=prob.lam2_0, residual=merit, max_abs_H=hmax,
-                      shots=solver.shots + prob.shots,
-                      method=multiple._method(prob.M, multiple._entries(prob)).replace(
-                          'multiple shooting', f'multiple shooting in {cuts.pieces} pieces, '
-                          'joined', 1))
-    sol.restart = multiple.Warm(nodes=prob.nodes, Z=Z, J=J, zscale=zscale, rscale=rscale,
-                                lam2_z=lz, lam2_r=lr, T=w.T, eps2=eps2, u_scale=w.u_scale)
+    sol.shots += solver.shots
+    sol.method = sol.method.replace('multiple shooting',
+                                    f'multiple shooting in {cuts.pieces} pieces, joined', 1)
     return sol
 
 

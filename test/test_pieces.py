@@ -265,7 +265,7 @@ def test_pieces_joined_are_the_whole_path_solution(walk60, walk60_whole):
     assert abs(J[0] / J[1] - 1) < 1e-9, J
 
 
-def test_a_solution_in_pieces_restarts_at_another_eps(walk60, monkeypatch):
+def test_a_solution_in_pieces_restarts_at_another_eps(arm, walk60, monkeypatch):
     """pieces.resolve (the time_factor search's step from one plan to the next): from the
     solution in pieces at eps^2 = 0.01 (its Restart), the optimum at 0.012, the same
     within 1e-9 as the one solved in pieces from that eps's own seed and as the whole-path
@@ -292,8 +292,6 @@ def test_a_solution_in_pieces_restarts_at_another_eps(walk60, monkeypatch):
     calls = []      # (the pieces still not joined: a walk whose whole path stalls)
     real = pieces.resolve
     monkeypatch.setattr(pieces, 'resolve', lambda *a, **k: calls.append(1) or real(*a, **k))
-    from te_planner.model import RobotModel
-    arm = RobotModel.builtin()
     r = Planner(arm).plan(arm.joint_names, arm_path, 0.0, 'pmp',
                           PlannerSettings(time_factor=3.0, planning_timeout=60.0))
     assert r.success and r.method == 'pmp' and ' pieces (' in r.diagnostics['shooting'], \

@@ -80,32 +80,53 @@ def solve_direct(pd, eps, deadline=None, nodes=None, exact_limits=False, check_d
     """
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
-    extra = (np.zeros(0, dtype=int), np.zeros(0)) if exact_limits else None
-    check_deadline = deadline if check_deadline is None else check_deadline
-    motion = None
-    for rounds in range(CHECK_ROUNDS + 1 if exact_limits else 1):
+
+    def solve(extra, until):
         P, q, A, b, cones, nx = _socp(pd, eps2, nodes, extra)
 
         def grid_motion(z):
             return GridMotion(pd.s[nodes], np.concatenate([[0.0], np.maximum(z[:nx], 0.0),
                                                            [0.0]]))
+        z, status = _solve(P, q, A, b, cones, until,
+                           lambda z: float(np.max(grid_motion(z).limit_excess(pd, AT_NODES))))
+        motion = grid_motion(z)
+        motion.solver_status = status
+        return motion
+    if not exact_limits:
+        motion = solve(None, deadline)
+        motion.check_rounds = 0
+        return motion
+    return within_limits(pd, solve, deadline, check_deadline)
+
+
+def within_limits(pd, solve, deadline=None, check_deadline=None):
+    """
+    The motion that keeps the limits of pd between its grid points (solve_direct's
+    exact_limits): solve(extra, deadline) -> GridMotion (with its solver_status) solves
+    the problem with the limits also at the points extra (interval indices, theta; the
+    speeds at every eighth) or raises DirectFailure; it is called with none, then with the
+    points where its last motion is beyond a limit, CHECK_ROUNDS times at most (the
+    first round by deadline, the others by check_deadline, default deadline). A failing
+    round after the first returns the motion before it; the last one slowed to the limits
+    where it still passes one (see solve_direct).
+    """
+    check_deadline = deadline if check_deadline is None else check_deadline
+    extra = (np.zeros(0, dtype=int), np.zeros(0))
+    motion = None
+    for rounds in range(CHECK_ROUNDS + 1):
         try:
-            z, status = _solve(P, q, A, b, cones, deadline if rounds == 0 else check_deadline,
-                               lambda z: float(np.max(grid_motion(z).limit_excess(pd,
-                                                                                  AT_NODES))))
+            new = solve(extra, deadline if rounds == 0 else check_deadline)
         except DirectFailure:
             if motion is None:
                 raise
             break
-        motion = grid_motion(z)
-        motion.solver_status, motion.check_rounds = status, rounds
-        if not exact_limits:
-            break
+        motion = new
+        motion.check_rounds = rounds
         on, theta, motion.limit_excess = _beyond_limits(pd, motion)
         if on.size == 0:
             break
         extra = (np.concatenate([extra[0], on]), np.concatenate([extra[1], theta]))
-    if exact_limits and motion.limit_excess > LIMIT_TOLERANCE:
+    if motion.limit_excess > LIMIT_TOLERANCE:
         slowed = motion.slowed_to_limits(pd)
         slowed.solver_status, slowed.check_rounds = motion.solver_status, motion.check_rounds
         motion = slowed
@@ -216,6 +237,45 @@ def end_torque_rows(pd, nodes):
     return R0, R1, Rg, np.tile(sc * pd.tau_hi, 2), np.tile(sc * pd.tau_lo, 2)
 
 
+def inside_rows(pd, nodes, extra, x_torque):
+    """
+    The limits inside the intervals of the grid pd.s[nodes] as rows on x_k, x_k+1 (sd^2 at
+    interval k's ends): at theta = sigma / h, x = (1 - theta) x_k + theta x_k+1 with the
+    interval's sdd, so the limits there are linear in the two too. The velocity limit
+    curve min_j (v_j / q_j')^2 bends (and has kinks where the binding joint changes): the
+    speed at every eighth of every interval; then at the points extra (interval indices,
+    theta), the torques and the speed. A list of groups (on, R0, R1, Rg, hi, lo) (each
+    (P,); on: the rows' intervals): torque rows scaled by the joint's largest |limit|, lo
+    <= R0 x_k + R1 x_k+1 + Rg <= hi; speed rows x / x_vel <= 1 (lo = -inf), only where
+    they can bind (x_vel below 4 x_torque, the torque-limited x (N + 1,) at the nodes: at
+    its smaller end).
+    """
+    s = pd.s[nodes]
+    h = np.diff(s)
+    N = len(h)
+    x_torque = np.minimum(x_torque[:-1], x_torque[1:])
+    groups = []
+
+    def limits_at(on, theta, mbg):
+        at = s[on] + theta * h[on]
+        hk = h[on]
+        for j in range(pd.n if mbg else 0):
+            sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
+            m, bb, g = (sc * v[:, j] for v in pd.evaluate(at))
+            groups.append((on, -m / (2 * hk) + (1.0 - theta) * bb, m / (2 * hk) + theta * bb,
+                           g, np.full(on.size, sc * pd.tau_hi[j]),
+                           np.full(on.size, sc * pd.tau_lo[j])))
+        xv = pd.x_max_velocity(at)
+        sel = np.flatnonzero(np.isfinite(xv) & (xv < 4.0 * x_torque[on]))
+        if sel.size:
+            groups.append((on[sel], ((1.0 - theta) / xv)[sel], (theta / xv)[sel],
+                           np.zeros(sel.size), np.ones(sel.size), np.full(sel.size, -np.inf)))
+    limits_at(np.repeat(np.arange(N), EIGHTHS.size), np.tile(EIGHTHS, N), False)
+    if extra[0].size:
+        limits_at(np.asarray(extra[0], dtype=int), np.asarray(extra[1], float), True)
+    return groups
+
+
 def _socp(pd, eps2, nodes, extra=None):
     """
     The second-order cone program in Clarabel's form: minimise q.z subject to
@@ -266,32 +326,12 @@ def _socp(pd, eps2, nodes, extra=None):
             lin.add(N, terms, hi[col] - Rg[:, col])
             lin.add(N, [(c, -v) for c, v in terms], Rg[:, col] - lo[col])
     if extra is not None:
-        # inside the intervals, at theta = sigma / h: x = (1 - theta) x_k + theta x_k+1 and
-        # the same sdd, so the limits there are rows on x_k, x_k+1 too. The velocity limit
-        # curve min_j (v_j / q_j')^2 bends (and has kinks where the binding joint
-        # changes): the speed at every eighth; then the points of extra, torque and speed
-        x_torque = np.minimum(x_torque[:-1], x_torque[1:])
-
-        def limits_at(on, theta, mbg):
-            at = s[on] + theta * h[on]
-            hl, hr, hk = has_l[on], has_r[on], h[on]
-
-            def terms(cl, cr, sel=slice(None)):
-                return [(np.where(hl, left[on], 0)[sel], np.where(hl, cl, 0.0)[sel]),
-                        (np.where(hr, right[on], 0)[sel], np.where(hr, cr, 0.0)[sel])]
-            for j in range(n if mbg else 0):
-                sc = 1.0 / max(abs(pd.tau_hi[j]), abs(pd.tau_lo[j]))
-                m, bb, g = (sc * v[:, j] for v in pd.evaluate(at))
-                t = terms(-m / (2 * hk) + (1.0 - theta) * bb, m / (2 * hk) + theta * bb)
-                lin.add(on.size, t, sc * pd.tau_hi[j] - g)
-                lin.add(on.size, [(c, -v) for c, v in t], g - sc * pd.tau_lo[j])
-            xv = pd.x_max_velocity(at)
-            sel = np.flatnonzero(np.isfinite(xv) & (xv < 4.0 * x_torque[on]))
-            if sel.size:
-                lin.add(sel.size, terms((1.0 - theta) / xv, theta / xv, sel), 1.0)
-        limits_at(np.repeat(k, EIGHTHS.size), np.tile(EIGHTHS, N), False)
-        if extra[0].size:
-            limits_at(extra[0], extra[1], True)
+        for on, c0, c1, rg, up, low in inside_rows(pd, nodes, extra, x_torque):
+            terms = [(np.where(has_l[on], left[on], 0), np.where(has_l[on], c0, 0.0)),
+                     (np.where(has_r[on], right[on], 0), np.where(has_r[on], c1, 0.0))]
+            lin.add(on.size, terms, up - rg)
+            if np.all(np.isfinite(low)):
+                lin.add(on.size, [(c, -v) for c, v in terms], rg - low)
     soc = _Rows()
     # c_k^2 <= x_k: (x_k + 1, 2 c_k, x_k - 1) in the cone
     for col_terms, rhs in (([(ix, -1.0)], 1.0), ([(ic, -2.0)], 0.0), ([(ix, -1.0)], -1.0)):

@@ -20,11 +20,14 @@ near the time optimum on large grids), compiled (numba): 7-10 ms on 150 interval
 
 It serves the solves whose answer is a starting point: the seeds of multiple shooting,
 the coarse solves of a time_factor search, the whole-grid direct solution that shooting
-starts from where every strategy failed. ``method: direct`` keeps the conic solver
-(Clarabel) with the limits held between the grid points, the independent reference
-this method is checked against (test/test_grid_ipm.py compares the two). Where this
-one does not converge, or no strictly feasible start exists (a gravity torque on a limit),
-:func:`solve_on_nodes` hands the problem to the conic solver.
+starts from where every strategy failed; and pmp's fallback answer where that fails too
+(:func:`solve_within_limits`: the limits held between the grid points as well, by
+direct's check rounds, whose added points are rows on an interval's two unknowns like
+the others: 2-9x faster than the conic solver on the same rounds). ``method: direct``
+keeps the conic solver (Clarabel), the independent reference this method is checked
+against (test/test_grid_ipm.py compares the two). Where this one does not converge, or
+no strictly feasible start exists (a gravity torque on a limit), :func:`solve_on_nodes`
+and the planner's fallback hand the problem to the conic solver.
 """
 
 import time
@@ -32,11 +35,16 @@ import time
 import numpy as np
 from numba import njit
 
-from .direct import DirectFailure, end_torque_rows, solve_direct
+from .direct import DirectFailure, end_torque_rows, inside_rows, solve_direct, within_limits
 from .sampling import GridMotion
 
 TOLERANCE = 1e-8      # relative duality gap of an answer (Clarabel's default)
 MAX_ITERATIONS = 150
+# the whole-grid answers with the limits between the grid points (solve_within_limits):
+# 7-joint arms' walks on grids of about 1,000 intervals took 160-200 iterations at eps^2 =
+# 1e-2..1e-5 (TALOS, Baxter, TIAGo, xArm7; 0.25-0.4 s, 14 of 180 requests of 9 arms
+# with 150), where the conic solver takes 2-6x as long
+WITHIN_LIMITS_ITERATIONS = 300
 
 
 def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True):
@@ -57,56 +65,107 @@ def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True):
     return motion
 
 
-def solve_x(pd, eps2, nodes, deadline=None):
-    """x = sd^2 at pd.s[nodes] (ends 0) of the optimum, or None where the method fails."""
+def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None):
+    """x = sd^2 at pd.s[nodes] (ends 0) of the optimum, or None where the method fails
+    (within max_iter iterations, default MAX_ITERATIONS). extra: None, or the points
+    inside the intervals where the limits hold too (direct.inside_rows). info: a dict
+    given the iterations it took."""
     s = pd.s[nodes]
     h = np.diff(s)
-    if len(h) < 2:
+    N = len(h)
+    if N < 2:
         return None
     hh = (2.0 * h)[:, None]
     mm, bm, gm = pd.evaluate(0.5 * (s[:-1] + s[1:]))
     # the torque rows at both ends of every interval, direct's (scaled to O(1): the barrier
-    # does not care; the tolerances do)
+    # does not care; the tolerances do), flat: row j of interval k at k r + j
     R0, R1, Rg, hi, lo = end_torque_rows(pd, nodes)
+    r = Rg.shape[1]
+    rows = [(np.repeat(np.arange(N), r), R0.ravel(), R1.ravel(), Rg.ravel(),
+             np.tile(hi, N), np.tile(lo, N))]
     xv = pd.x_max_velocity()[nodes][1:-1].astype(float)
+    # a strictly feasible start: the maximum velocity curve scaled down (x -> c x moves the
+    # torques to c tau + (1 - c) g, inside the limits for c small enough)
+    curve = pd.max_velocity_curve(iterations=16, nodes=nodes)
+    if extra is not None:
+        x_torque = pd.max_velocity_curve(iterations=16, velocity_limits=False,
+                                         nodes=nodes) ** 2
+        # a speed row's lower bound, -inf, as -1 (its value x / x_vel is >= 0)
+        rows += [(on, c0, c1, g, up, np.maximum(low, -1.0))
+                 for on, c0, c1, g, up, low in inside_rows(pd, nodes, extra, x_torque)]
+    rk, R0, R1, Rg, hi, lo = (np.concatenate(c) for c in zip(*rows))
+    order = np.argsort(rk, kind='stable')
+    rk, R0, R1, Rg, hi, lo = (np.ascontiguousarray(c[order]) for c in (rk, R0, R1, Rg, hi, lo))
     if not (np.all(np.isfinite(R0)) and np.all(np.isfinite(R1)) and np.all(Rg < hi)
             and np.all(Rg > lo)):
         return None          # no strictly feasible start (gravity on a limit), or bad data
-    # the rows' bounds flat, as the compiled method holds the rows (row j of interval k at
-    # k r + j)
-    hi, lo = np.broadcast_to(hi, Rg.shape).flatten(), np.broadcast_to(lo, Rg.shape).flatten()
-    # a strictly feasible start: the maximum velocity curve scaled down (x -> c x moves the
-    # torques to c tau + (1 - c) g, inside the limits for c small enough)
-    y = np.minimum(pd.max_velocity_curve(iterations=16, nodes=nodes)[1:-1] ** 2, 0.5 * xv)
+    y = np.minimum(curve[1:-1] ** 2, 0.5 * xv)
     y = np.where(np.isfinite(y) & (y > 0), y, 1e-6)
     A0 = np.ascontiguousarray(-mm / hh + 0.5 * bm)
     A1 = np.ascontiguousarray(mm / hh + 0.5 * bm)
     if deadline is not None and time.monotonic() > deadline:
         return None
-    y, status = _ipm(h, A0, A1, np.ascontiguousarray(gm), np.ascontiguousarray(R0),
-                     np.ascontiguousarray(R1), np.ascontiguousarray(Rg), hi, lo,
-                     np.where(np.isfinite(xv), xv, np.inf), y, eps2, TOLERANCE,
-                     MAX_ITERATIONS)
+    y, status, iterations = _ipm(h, A0, A1, np.ascontiguousarray(gm), rk.astype(np.int64),
+                                 R0, R1, Rg, hi, lo, np.where(np.isfinite(xv), xv, np.inf),
+                                 y, eps2, TOLERANCE,
+                                 MAX_ITERATIONS if max_iter is None else max_iter)
+    if info is not None:
+        info['iterations'] = iterations
     if status != 0:
         return None
     return np.concatenate([[0.0], y, [0.0]])
 
 
+def solve_within_limits(pd, eps, deadline=None, check_deadline=None):
+    """
+    The direct answer on pd's whole grid with its limits held between the grid points
+    too (solve_direct with exact_limits, its rounds: direct.within_limits) by this
+    method, each round within WITHIN_LIMITS_ITERATIONS: DirectFailure where its first
+    round does not converge. The compiled iterations do not look at the clock: a round
+    after the first is given the iterations that fit before check_deadline at the slowest
+    pace (seconds per iteration and grid point or added point) of the rounds before, and
+    is not started where those are fewer than the fewest a round took.
+    """
+    eps2 = float(eps) ** 2
+    nodes = np.arange(len(pd.s))
+    check_deadline = deadline if check_deadline is None else check_deadline
+    pace, took = [], []
+
+    def solve(extra, until):
+        size = len(nodes) + len(extra[0])
+        most = WITHIN_LIMITS_ITERATIONS
+        if pace and until is not None:
+            most = min(most, int((until - time.monotonic()) / (max(pace) * size)))
+            if most < min(took):
+                raise DirectFailure('no time left for another check round')
+        info, start = {}, time.monotonic()
+        x = solve_x(pd, eps2, nodes, until, extra, most, info)
+        iterations = info.get('iterations', 0)
+        if iterations:
+            pace.append((time.monotonic() - start) / (iterations * size))
+            took.append(iterations)
+        if x is None:
+            raise DirectFailure('the banded interior-point method did not converge')
+        motion = GridMotion(pd.s, x)
+        motion.solver_status = 'optimal'
+        return motion
+    return within_limits(pd, solve, deadline, check_deadline)
+
+
 # ---------------------------------------------------------------- the compiled method
 
 @njit(cache=True, error_model='numpy')
-def _torques(x, R0, R1, Rg, out):
-    """The torque rows' values at x, flat (out[k r + j])."""
-    N, r = Rg.shape
-    for k in range(N):
-        for j in range(r):
-            out[k * r + j] = R0[k, j] * x[k] + R1[k, j] * x[k + 1] + Rg[k, j]
+def _torques(x, rk, R0, R1, Rg, out):
+    """The rows' values at x (row i on x_k, x_k+1 of its interval k = rk[i])."""
+    for i in range(rk.shape[0]):
+        k = rk[i]
+        out[i] = R0[i] * x[k] + R1[i] * x[k + 1] + Rg[i]
 
 
 @njit(cache=True, error_model='numpy')
-def _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
-    _torques(x, R0, R1, Rg, tau)
-    N = Rg.shape[0]
+def _feasible(x, rk, R0, R1, Rg, hi, lo, xv, tau):
+    _torques(x, rk, R0, R1, Rg, tau)
+    N = x.shape[0] - 1
     for i in range(tau.shape[0]):
         if not (lo[i] < tau[i] < hi[i]):
             return False
@@ -130,11 +189,11 @@ def _f(x, h, A0, A1, gm, eps2):
 
 
 @njit(cache=True, error_model='numpy')
-def _merit(x, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, mu, tau):
+def _merit(x, h, A0, A1, gm, eps2, rk, R0, R1, Rg, hi, lo, xv, mu, tau):
     """f - mu * sum log(slacks), inf outside the strict interior."""
-    if not _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
+    if not _feasible(x, rk, R0, R1, Rg, hi, lo, xv, tau):
         return np.inf
-    N = Rg.shape[0]
+    N = x.shape[0] - 1
     logs = 0.0
     for i in range(tau.shape[0]):
         logs += np.log(hi[i] - tau[i]) + np.log(tau[i] - lo[i])
@@ -187,21 +246,18 @@ def _f_derivatives(x, h, A0, A1, gm, eps2, grad, diag, off):
 
 
 @njit(cache=True, error_model='numpy')
-def _rows_transposed(R0, R1, wt, wy, wv, out):
-    """C^T w for the rows tau - hi <= 0 / lo - tau <= 0 (wt: flat, the weights of the
-    upper rows less those of the lower), -x <= 0 (wy) and x - xv <= 0 (wv)."""
-    N, r = R0.shape
-    for i in range(N - 1):
+def _rows_transposed(rk, R0, R1, wt, wy, wv, out):
+    """C^T w for the rows tau - hi <= 0 / lo - tau <= 0 (wt: the weights of the upper
+    rows less those of the lower), -x <= 0 (wy) and x - xv <= 0 (wv)."""
+    M = out.shape[0]
+    for i in range(M):
         out[i] = wv[i] - wy[i]
-    for k in range(N):
-        c0, c1 = 0.0, 0.0
-        for j in range(r):
-            c0 += wt[k * r + j] * R0[k, j]
-            c1 += wt[k * r + j] * R1[k, j]
+    for i in range(rk.shape[0]):
+        k = rk[i]
         if k > 0:
-            out[k - 1] += c0
-        if k < N - 1:
-            out[k] += c1
+            out[k - 1] += wt[i] * R0[i]
+        if k < M:
+            out[k] += wt[i] * R1[i]
 
 
 @njit(cache=True, error_model='numpy')
@@ -234,20 +290,21 @@ def _ldl_solve(d, l, rhs, out):
 
 
 @njit(cache=True, error_model='numpy')
-def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
+def _ipm(h, A0, A1, gm, rk, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
     """
     Primal-dual interior point from the strictly feasible y0 (scaled down until it is).
-    Returns (y, status): 0 converged, 1 no strictly feasible start, 2 iterations
-    exhausted, 3 no progress (line search), 4 numerical failure.
+    Returns (y, status, iterations): status 0 converged, 1 no strictly feasible start, 2
+    iterations exhausted, 3 no progress (line search), 4 numerical failure.
 
     Written in loops over preallocated arrays (no array expressions: those took numba
-    half a minute to compile). The torque rows (N, r) are held flat, T = N r of them; the
+    half a minute to compile). The T rows (torques, and speeds inside intervals) are
+    held flat, row i on the ends x_k, x_k+1 of interval k = rk[i] (increasing); the
     bound rows x >= 0 and x <= xv one per unknown, the upper one only where xv is finite
     (fin = 1).
     """
-    N, r = Rg.shape
+    N = h.shape[0]
     M = N - 1
-    T = N * r
+    T = rk.shape[0]
     x = np.zeros(N + 1)
     tau = np.empty(T)
     fin = np.empty(M)
@@ -258,11 +315,11 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
     for _ in range(60):
         for i in range(M):
             x[i + 1] = c * y0[i]
-        if _feasible(x, R0, R1, Rg, hi, lo, xv, tau):
+        if _feasible(x, rk, R0, R1, Rg, hi, lo, xv, tau):
             break
         c *= 0.5
     else:
-        return y0, 1
+        return y0, 1, 0
     y = x[1:N].copy()
     # slacks s and duals l of the rows: upper torque (u), lower torque (l), x >= 0 (y),
     # x <= xv (v)
@@ -295,7 +352,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
         _f_derivatives(x, h, A0, A1, gm, eps2, grad, dg, og)
         for i in range(T):
             wt[i] = lu[i] - ll[i]
-        _rows_transposed(R0, R1, wt, ly, lv, tmp)
+        _rows_transposed(rk, R0, R1, wt, ly, lv, tmp)
         for i in range(M):
             rd[i] = grad[i] + tmp[i]
         gap = (_sum_products(lu, su) + _sum_products(ll, sl) + _sum_products(ly, sy)
@@ -303,7 +360,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
         mu = gap / n_rows
         f = _f(x, h, A0, A1, gm, eps2)
         if not (np.isfinite(f) and np.isfinite(gap)):
-            return y, 4
+            return y, 4, it
         # the normal matrix: f's Hessian + C^T (lambda / s) C, tridiagonal
         for i in range(T):
             wu[i], wl[i] = lu[i] / su[i], ll[i] / sl[i]
@@ -312,27 +369,23 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
             wv[i] = lv[i] / sv[i] if fin[i] else 0.0
             diag[i] = dg[i] + wy[i] + wv[i]
         off[:] = og
-        for k in range(N):
-            d00, d11, d01 = 0.0, 0.0, 0.0
-            for j in range(r):
-                w = wu[k * r + j] + wl[k * r + j]
-                d00 += w * R0[k, j] * R0[k, j]
-                d11 += w * R1[k, j] * R1[k, j]
-                d01 += w * R0[k, j] * R1[k, j]
+        for i in range(T):
+            k = rk[i]
+            w = wu[i] + wl[i]
             if k > 0:
-                diag[k - 1] += d00
+                diag[k - 1] += w * R0[i] * R0[i]
             if k < N - 1:
-                diag[k] += d11
+                diag[k] += w * R1[i] * R1[i]
             if 0 < k < N - 1:
-                off[k - 1] += d01
+                off[k - 1] += w * R0[i] * R1[i]
         # converged: the duality gap and the Newton decrement of the dual residual (the
         # reduction of f a step would bring) small against f
         if not _ldl(diag, off, piv, low):
-            return y, 4
+            return y, 4, it
         _ldl_solve(piv, low, rd, dy)
         decrement = np.dot(rd, dy)
         if gap < tol * f and decrement < tol * f:
-            return y, 0
+            return y, 0, it
         # phase 0: the predictor (affine scaling) direction, which gives sigma; 1: the
         # corrector, centred at target = sigma mu with the predictor's second-order term;
         # 2: the same without that term, where 1 does not descend the barrier function
@@ -348,15 +401,15 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
             for i in range(M):
                 cy_[i] = cy[i] / sy[i]
                 cv_[i] = cv[i] / sv[i] if fin[i] else 0.0
-            _rows_transposed(R0, R1, wt, cy_, cv_, tmp)
+            _rows_transposed(rk, R0, R1, wt, cy_, cv_, tmp)
             for i in range(M):
                 rhs[i] = -rd[i] + tmp[i]
             _ldl_solve(piv, low, rhs, dy)
             for i in range(M):
                 dx[i + 1] = dy[i]
-            for k in range(N):
-                for j in range(r):
-                    dtau[k * r + j] = R0[k, j] * dx[k] + R1[k, j] * dx[k + 1]
+            for i in range(T):
+                k = rk[i]
+                dtau[i] = R0[i] * dx[k] + R1[i] * dx[k + 1]
             # ds = -C dy (dsu = -dtau, dsl = dtau, dsy = dy); dlambda = W C dy - rc / s
             for i in range(T):
                 dlu[i] = wu[i] * dtau[i] - cu[i] / su[i]
@@ -400,7 +453,7 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
             for i in range(M):
                 cy_[i] = target / sy[i]
                 cv_[i] = target / sv[i] if fin[i] else 0.0
-            _rows_transposed(R0, R1, wt, cy_, cv_, tmp)
+            _rows_transposed(rk, R0, R1, wt, cy_, cv_, tmp)
             for i in range(M):
                 work[i] = grad[i] + tmp[i]
             slope = np.dot(work, dy)
@@ -412,29 +465,29 @@ def _ipm(h, A0, A1, gm, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
                 cy[i] = ly[i] * sy[i] - target
                 cv[i] = lv[i] * sv[i] - target if fin[i] else 0.0
         if not slope < 0.0:
-            return y, 3
+            return y, 3, it
         ap, ad = min(1.0, 0.99 * ap), min(1.0, 0.99 * ad)
-        m0 = _merit(x, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, target, tau)
+        m0 = _merit(x, h, A0, A1, gm, eps2, rk, R0, R1, Rg, hi, lo, xv, target, tau)
         while True:
             for i in range(M):
                 xt[i + 1] = y[i] + ap * dy[i]
-            if _merit(xt, h, A0, A1, gm, eps2, R0, R1, Rg, hi, lo, xv, target, tau) <= \
+            if _merit(xt, h, A0, A1, gm, eps2, rk, R0, R1, Rg, hi, lo, xv, target, tau) <= \
                     m0 + 1e-4 * ap * slope:
                 break
             ap *= 0.5
             if ap < 1e-12:
-                return y, 3
+                return y, 3, it
         for i in range(M):
             y[i] = y[i] + ap * dy[i]
             x[i + 1] = y[i]
-        _torques(x, R0, R1, Rg, tau)
+        _torques(x, rk, R0, R1, Rg, tau)
         _slacks(y, tau, hi, lo, xv, fin, su, sl, sy, sv)
         for i in range(T):
             lu[i], ll[i] = lu[i] + ad * dlu[i], ll[i] + ad * dll[i]
         for i in range(M):
             ly[i] = ly[i] + ad * dly[i]
             lv[i] = lv[i] + ad * dlv[i] if fin[i] else 0.0
-    return y, 2
+    return y, 2, max_iter
 
 
 @njit(cache=True, error_model='numpy')

@@ -27,7 +27,7 @@ from scipy.optimize import brentq
 
 from .baseline import solve_time_optimal
 from .direct import DirectFailure, solve_direct
-from .grid_ipm import solve_on_nodes
+from .grid_ipm import solve_on_nodes, solve_within_limits
 from .model import ModelError
 from .path import JointPath, JointPaths, reversals
 from .path_dynamics import compute_path_dynamics
@@ -200,7 +200,7 @@ def _direct_diagnostics(diag, motion, notes):
     message too where the solver's inaccurate answer passes one at its grid points, or
     its last check round left one passed inside an interval, by more than
     LIMIT_TOLERANCE)."""
-    diag.update(direct_solver_status=motion.solver_status,
+    diag.update(direct_solver=motion.solver, direct_solver_status=motion.solver_status,
                 direct_check_rounds=motion.check_rounds,
                 direct_limit_excess=motion.limit_excess, direct_slowed=motion.slowed)
     left = _limits_left(motion)
@@ -952,8 +952,8 @@ class Planner:
 
         def by_direct(why):
             diag['seed_time'] = problem.seed_time
-            motion = self._direct(pd, eps, deadline, settings)
-            notes.append(f'{why}; answered by direct')
+            motion = self._direct(pd, eps, deadline, settings, banded=True)
+            notes.append(f'{why}; answered by direct ({motion.solver})')
             _direct_diagnostics(diag, motion, notes)
             return motion, 'direct'
 
@@ -991,12 +991,23 @@ class Planner:
         return sol.motion, 'pmp'
 
     @staticmethod
-    def _direct(pd, eps, deadline, settings):
+    def _direct(pd, eps, deadline, settings, banded=False):
         """The direct answer (limits kept between the grid points, checked in rounds while
-        SAMPLING_RESERVE_SHARE of the budget is left)."""
+        SAMPLING_RESERVE_SHARE of the budget is left). banded (pmp's fallback): by the
+        banded interior-point method (grid_ipm.solve_within_limits, the same problem and
+        rounds, 3-10x faster), by the conic solver where that does not converge; else by
+        the conic solver, the independent reference of method direct."""
         rounds = _earlier(deadline, SAMPLING_RESERVE_SHARE * settings.planning_timeout)
+        if banded:
+            try:
+                motion = solve_within_limits(pd, eps, deadline, check_deadline=rounds)
+                motion.solver = 'banded interior-point method'
+                return motion
+            except DirectFailure:
+                pass
         try:
             motion = solve_direct(pd, eps, deadline, exact_limits=True, check_deadline=rounds)
+            motion.solver = 'conic solver'
         except DirectFailure as exc:
             if deadline is not None and time.monotonic() >= deadline:
                 raise PlanningError(_out_of_time(deadline, settings,

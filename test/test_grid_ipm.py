@@ -14,7 +14,7 @@ from te_planner.model import RobotModel, example_robot_urdf
 from te_planner.path import JointPath
 from te_planner.path_dynamics import compute_path_dynamics
 from te_planner.pmp.ladder import FINE_SEED_INTERVALS, SEED_INTERVALS, seed_nodes
-from te_planner.sampling import GridMotion
+from te_planner.sampling import CHECK_POINTS, LIMIT_TOLERANCE, GridMotion
 
 
 @pytest.fixture(scope='module')
@@ -108,3 +108,64 @@ def test_where_it_does_not_converge_the_conic_solver_answers(arm, monkeypatch):
     assert grid_ipm.solve_x(pd, 0.01, nodes) is None
     np.testing.assert_array_equal(grid_ipm.solve_on_nodes(pd, 0.1, nodes=nodes).x,
                                   solve_direct(pd, 0.1, nodes=nodes).x)
+
+
+@pytest.mark.parametrize('case', ['panda 1e-4', 'panda 1e-5', 'arm walk'])
+def test_within_limits_against_the_conic_solver(panda, arm, case):
+    """
+    solve_within_limits (pmp's fallback answer) against solve_direct with exact_limits
+    (method direct's): the same problem and check rounds, so the same motion to the
+    solvers' tolerances, and it keeps the limits inside every interval (checked here at
+    CHECK_POINTS, independently of the rounds' own record). The cases need 2-3 check
+    rounds (a Panda walk near the time optimum; the built-in arm's walk refined at its
+    sharp turns).
+    """
+    if case.startswith('panda'):
+        names = panda.joint_names[:7]
+        model, w, eps = (panda.subset(names), random_walk_waypoints(panda, names, 40, 1),
+                         float(case.split()[1]) ** 0.5)
+    else:
+        model, eps = arm, 0.03
+        w = np.cumsum(np.random.default_rng(3).uniform(-0.05, 0.05, (200, 2)), axis=0)
+    path = JointPath(w)
+    pd = compute_path_dynamics(model, path, path.grid(1000))
+    ref = solve_direct(pd, eps, exact_limits=True)
+    m = grid_ipm.solve_within_limits(pd, eps)
+    assert m.check_rounds >= 1 and ref.check_rounds >= 1, (m.check_rounds, ref.check_rounds)
+    # the rounds' rows alone keep the limits (rows wrong inside the intervals leave the
+    # last round beyond one, and the motion slowed uniformly to keep it)
+    assert m.slowed == 1.0 and ref.slowed == 1.0, (m.slowed, ref.slowed)
+    J = [x.duration + eps ** 2 * x.energy(pd) for x in (m, ref)]
+    assert abs(J[0] - J[1]) <= 1e-6 * J[1], J
+    # (limit_excess is also the attribute the rounds set: the method called on the class)
+    assert float(np.max(GridMotion.limit_excess(m, pd, CHECK_POINTS))) <= LIMIT_TOLERANCE
+    # with the rounds' points held back, the limits at the grid points alone give a
+    # faster motion (the rounds bind)
+    x0 = grid_ipm.solve_x(pd, eps ** 2, np.arange(len(pd.s)))
+    assert GridMotion(pd.s, x0).duration < m.duration
+
+
+def test_the_fallback_answer(arm, monkeypatch):
+    """Where every pmp strategy fails, direct answers by the banded method (the same
+    motion as method direct's, the conic solver's); where the banded method does not
+    converge either, by the conic solver (bit for bit method direct's)."""
+    import te_planner.pmp
+    from te_planner.planner import Planner, PlannerSettings
+
+    def fails(*args, **kwargs):
+        raise te_planner.pmp.PmpFailure('failed (the test)')
+    monkeypatch.setattr(te_planner.pmp, 'solve', fails)
+    monkeypatch.setattr(te_planner.pmp.ladder, 'from_direct', fails)
+    w = np.cumsum(np.random.default_rng(1).uniform(-0.05, 0.05, (40, 2)), axis=0)
+    settings = PlannerSettings(planning_timeout=60.0)
+    direct = Planner(arm).plan(arm.joint_names, w, 0.1, 'direct', settings)
+    assert direct.success and direct.diagnostics['direct_solver'] == 'conic solver'
+    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'pmp', settings)
+    assert r.success and r.method == 'direct', r.message
+    assert 'answered by direct (banded interior-point method)' in r.message, r.message
+    assert r.diagnostics['direct_solver'] == 'banded interior-point method'
+    assert r.cost == pytest.approx(direct.cost, rel=1e-6)
+    monkeypatch.setattr(grid_ipm, 'WITHIN_LIMITS_ITERATIONS', 3)
+    r = Planner(arm).plan(arm.joint_names, w, 0.1, 'pmp', settings)
+    assert r.success and 'answered by direct (conic solver)' in r.message, r.message
+    assert r.cost == direct.cost

@@ -238,8 +238,11 @@ def test_a_failing_shooting_leaves_time_for_the_direct_answer(arm):
     assert r.success and r.method == 'direct', r.message
     assert time.monotonic() - t0 < settings.planning_timeout
     assert 'kept for the direct answer' in r.message or 'pmp failed' in r.message, r.message
+    # the fallback is the banded interior-point method's answer; method direct's, the
+    # conic solver's, the same problem's to the solvers' tolerances
+    assert 'answered by direct (banded interior-point method)' in r.message, r.message
     alone = Planner(arm).plan(arm.joint_names, w, 0.005 ** 0.5, 'direct', settings)
-    assert r.cost == pytest.approx(alone.cost, rel=1e-12)
+    assert r.cost == pytest.approx(alone.cost, rel=1e-6)
 
 
 def test_the_direct_answers_check_rounds_leave_time_for_the_sampling(arm, monkeypatch):

@@ -295,6 +295,10 @@ class _Beyond(PlanningError):
     """The time factor is beyond the slowest optimum of the path."""
 
 
+class _GaveUp(Exception):
+    """pmp was answered by direct in the time_factor search's pmp stage."""
+
+
 class _Found(Exception):
     """The search's evaluation at x met the tolerance (raised out of brentq)."""
 
@@ -695,12 +699,13 @@ class Planner:
                 raise in_piece(k, exc) from None
         warms = [{} for _ in bases]   # multiple shooting's last solutions (time_factor)
 
-        def solve(e):
-            """[(motion, method used, its diagnostics, its notes)] of each piece at eps = e."""
+        def solve(e, until=deadline):
+            """[(motion, method used, its diagnostics, its notes)] of each piece at eps = e
+            (by until)."""
             out = []
             for k, (base, warm) in enumerate(zip(bases, warms)):
                 try:
-                    out.append(self._solve_at(base, e, method, settings, deadline, warm))
+                    out.append(self._solve_at(base, e, method, settings, until, warm))
                 except PlanningError as exc:
                     raise in_piece(k, exc) from None
             return out
@@ -708,7 +713,7 @@ class Planner:
         diag = {}
         if factor:
             eps, results = self._for_time(solve, factor, bases, notes, epsilon >= 0, diag,
-                                          warms, method, deadline)
+                                          warms, method, deadline, settings)
         else:
             results = solve(eps)
         clock.mark(results[0][1])
@@ -858,7 +863,8 @@ class Planner:
 
     # ----------------------------------------------------------- time factor
     @staticmethod
-    def _for_time(solve, factor, bases, notes, eps_given, diag, warms, method, deadline):
+    def _for_time(solve, factor, bases, notes, eps_given, diag, warms, method, deadline,
+                  settings):
         """
         eps whose optimum takes factor x t_opt (within TIME_FACTOR_TOLERANCE), and its
         solve(eps): the pieces of the path (bases, one unless it is split at reversals)
@@ -877,6 +883,16 @@ class Planner:
         where no velocity limit binds, single shooting answers first and needs no seed, and
         a plan costs about two coarse direct solves: there the search runs on solve alone,
         from the guess; for direct, the seed grid's stage is left out.
+
+        Where a pmp plan of the search is answered by direct (every rung failed, or ran out
+        of its share of the budget), the search starts again from that eps by direct alone
+        (warm 'direct_only'): each such plan ran the whole ladder again (3-6 s on the
+        built-in arm's 60-waypoint walk at f = 1.5, which ran out of its 10 s), and a search
+        on the times of both methods (pmp's optimum below direct's on the same grid) took
+        their difference for the levelling off of the slowest optimum and refused the
+        factor (that walk, with a 60 s budget). Once it has found its eps, the search goes
+        on from there by pmp, stopping SAMPLING_RESERVE_SHARE of the budget early, and
+        keeps the direct plan found where pmp fails again.
         """
         t_opt = sum(b.topp.duration for b in bases)
         if eps_given:
@@ -912,10 +928,53 @@ class Planner:
                 if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
                     raise
 
+        gave_up, count = [], [0]     # the eps whose pmp plan was answered by direct; plans
+
         def plans(e):
+            count[0] += 1
             res = solve(e)
+            if method == 'pmp' and not gave_up and any(r[1] == 'direct' for r in res):
+                gave_up.append(e)
+                for w in warms:
+                    w['direct_only'] = (f'pmp failed at eps = {e:.6g} in this time_factor '
+                                        'search (its plans go on by direct)')
+                raise _GaveUp(e)
             return sum(r[0].duration for r in res), res
-        x, _, res, count = _search(plans, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
+        try:
+            x, slope, res, _ = _search(plans, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
+        except _GaveUp:
+            # the search again from there by direct alone (its points of one method: pmp's
+            # optimum and direct's on the same grid differ by up to 1-2 % of t_f on walks,
+            # and a search on both took the levelling off for the slowest optimum), then
+            # on by pmp from the eps found, in time for the sampling; the direct plan found
+            # where pmp fails again
+            x = 2.0 * math.log(gave_up[0])
+            x, slope, res, _ = _search(plans, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
+            for w in warms:
+                w.pop('direct_only', None)
+            until = _earlier(deadline, SAMPLING_RESERVE_SHARE * settings.planning_timeout)
+            before = count[0]
+
+            def by_pmp(e):
+                count[0] += 1
+                res = solve(e, until)
+                if any(r[1] == 'direct' for r in res):
+                    raise _GaveUp(f'at eps = {e:.6g}')
+                return sum(r[0].duration for r in res), res
+            try:
+                x, _, res, _ = _search(by_pmp, x, slope, factor, t_opt, TIME_FACTOR_TOLERANCE)
+                more = count[0] - before
+                notes.append(f'pmp failed at eps = {gave_up[0]:.6g} in this time_factor '
+                             f'search: its plans went on by direct, then by pmp from the eps '
+                             f'found ({more} plan{"" if more == 1 else "s"})')
+            except (_GaveUp, PlanningError) as exc:
+                if isinstance(deadline, Deadline) and deadline.cancelled:
+                    raise PlanningError(_out_of_time(deadline, settings, 'in the time_factor '
+                                                     'search')) from None
+                notes.append(f'pmp failed at eps = {gave_up[0]:.6g} in this time_factor '
+                             f'search and again from the eps found ({exc}): the direct plan '
+                             'found answers')
+        count = count[0]
         e = math.exp(0.5 * x)
         diag['time_factor_solves'] = count
         notes.append(f'time_factor {factor:g}: eps = {e:.6g} gives t_f = '
@@ -956,6 +1015,9 @@ class Planner:
             notes.append(f'{why}; answered by direct ({motion.solver})')
             _direct_diagnostics(diag, motion, notes)
             return motion, 'direct'
+
+        if warm.get('direct_only'):         # the time_factor search's (_for_time)
+            return by_direct(warm['direct_only'])
 
         try:
             sol = pmp.solve(problem)

@@ -95,3 +95,44 @@ def test_the_search_ends_on_the_whole_grid_before_its_plans():
     assert r.success and r.method == 'pmp', r.message
     assert abs(r.motion_time / (1.02 * r.time_optimal_time) - 1) <= TIME_FACTOR_TOLERANCE
     assert r.diagnostics['time_factor_solves'] <= 2, r.message
+
+
+@pytest.mark.parametrize('fails', ['always', 'at first'])
+def test_where_pmp_fails_in_the_search_its_plans_go_on_by_direct(arm, monkeypatch, fails):
+    """
+    A time_factor search whose first pmp plan is answered by direct (every rung failing:
+    both the ladder and the shot from the direct solution patched to fail) goes on by
+    direct alone, then from the eps it found by pmp once more: the ladder runs twice
+    in all where it always fails (and the direct plan found answers), and where it fails
+    only the first time, pmp answers at the factor asked for.
+    """
+    import te_planner.pmp
+    from te_planner.pmp import ladder
+    from te_planner.planner import TIME_FACTOR_TOLERANCE
+    real, calls = te_planner.pmp.solve, []
+
+    def solve(problem):
+        calls.append(problem.eps2)
+        if fails == 'always' or len(calls) == 1:
+            raise te_planner.pmp.PmpFailure('failed (the test)')
+        return real(problem)
+
+    def from_direct(problem, seed):
+        raise te_planner.pmp.PmpFailure('failed too (the test)')
+    monkeypatch.setattr(te_planner.pmp, 'solve', solve)
+    monkeypatch.setattr(ladder, 'from_direct', from_direct)
+    f = 1.5
+    r = Planner(arm).plan(arm.joint_names, ARM_PATHS['s_curve'], -1.0, 'pmp', time_factor=f)
+    assert r.success, r.message
+    assert abs(r.motion_time / (f * r.time_optimal_time) - 1) <= TIME_FACTOR_TOLERANCE
+    assert 'in this time_factor search' in r.message, r.message
+    assert r.diagnostics['time_factor_solves'] >= 3
+    if fails == 'always':
+        assert len(calls) == 2 and r.method == 'direct', (calls, r.message)
+        assert 'and again from the eps found' in r.message, r.message
+        alone = Planner(arm).plan(arm.joint_names, ARM_PATHS['s_curve'], r.epsilon, 'direct')
+        assert r.cost == pytest.approx(alone.cost, rel=1e-6)
+    else:
+        assert len(calls) >= 2 and r.method == 'pmp', (calls, r.message)
+        assert 'its plans went on by direct, then by pmp from the eps found' in r.message
+        assert calls[1] == pytest.approx(calls[-1], rel=0.2)

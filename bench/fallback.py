@@ -2,11 +2,11 @@
 pmp's fallback answer: the direct problem on the plan's whole grid with its limits held
 between the grid points (the check rounds of direct.within_limits), by the banded
 interior-point method (grid_ipm.solve_within_limits, what the planner uses where the
-shooting fails) and by the conic solver (solve_direct with exact_limits, method direct's
-and the fallback's where the banded method does not converge), on the grid of the
-planner's own request, measured in one run: the TOPP-RA baseline's solve time, each
-solver's time and ratio to it, the check rounds each needed, and the banded answer's
-cost against the conic one's.
+shooting fails, from the TOPP-RA baseline's motion) and by the conic solver
+(solve_direct with exact_limits, method direct's and the fallback's where the banded
+method does not converge), on the grid of the planner's own request, measured in one
+run: the TOPP-RA baseline's solve time, each solver's time and ratio to it, the check
+rounds each needed, and the banded answer's cost against the conic one's.
 
 Run: .venv/bin/python bench/fallback.py
 """
@@ -70,7 +70,7 @@ def main():
         ref = solve_direct(pd, e2 ** 0.5, exact_limits=True)
         t_conic = time.perf_counter() - start
         start = time.perf_counter()
-        m = grid_ipm.solve_within_limits(pd, e2 ** 0.5)
+        m = grid_ipm.solve_within_limits(pd, e2 ** 0.5, start=base.topp)
         t_banded = time.perf_counter() - start
         J = [x.duration + e2 * x.energy(pd) for x in (m, ref)]
         t = base.topp_seconds

@@ -13,10 +13,11 @@ f is convex (a convex function of (tau, v), decreasing in v, of an affine tau an
 concave v) and every term and row couples two neighbouring unknowns only, so the Newton
 systems of an interior-point method are tridiagonal. A primal-dual method (Mehrotra's
 predictor-corrector, a line search on the barrier function where f's curvature makes the
-full step overshoot) solves it in 20-40 iterations of O(N n) work each (up to about 130
-near the time optimum on large grids), compiled (numba): 7-10 ms on 150 intervals of a
-7-joint arm, set-up included, where the conic solver takes 40-60 ms; 0.05-0.7 s on the
-2,000-10,000 intervals of the built-in arm's random walks where it takes 0.4-2.2 s.
+full step overshoot) solves it in O(N n) work an iteration, compiled (numba). From the
+TOPP-RA motion (solve_x's start; twenty-fourth session) it takes 9-35 iterations on 7-joint
+arms' grids of 150-1,000 intervals at eps^2 = 1e-2..1e-5 and 8-65 on the built-in arm's
+walks of 1,000-10,000 (3-9 ms on 150 intervals, 15-50 ms on 1,000); from the maximum
+velocity curve alone (the seeds' start) 10-190 (up to 155 near the time optimum).
 
 It serves the solves whose answer is a starting point: the seeds of multiple shooting,
 the coarse solves of a time_factor search, the whole-grid direct solution that shooting
@@ -41,21 +42,22 @@ from .sampling import GridMotion
 TOLERANCE = 1e-8      # relative duality gap of an answer (Clarabel's default)
 MAX_ITERATIONS = 150
 # the whole-grid answers with the limits between the grid points (solve_within_limits):
-# 7-joint arms' walks on grids of about 1,000 intervals took 160-200 iterations at eps^2 =
-# 1e-2..1e-5 (TALOS, Baxter, TIAGo, xArm7; 0.25-0.4 s, 14 of 180 requests of 9 arms
-# with 150), where the conic solver takes 2-6x as long
+# from the maximum velocity curve alone 7-joint arms' walks on grids of about 1,000
+# intervals took 160-200 iterations at eps^2 = 1e-2..1e-5 (TALOS, Baxter, TIAGo, xArm7;
+# 14 of 180 requests of 9 arms did not converge within 150); from the TOPP-RA motion they
+# take 9-35
 WITHIN_LIMITS_ITERATIONS = 300
 
 
-def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True):
+def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True, start=None):
     """
     The time-energy optimal GridMotion on pd's grid points ``nodes`` (default all) with
     the limits at them, as :func:`.direct.solve_direct` gives it (DirectFailure where it
     fails), by the banded interior-point method where it converges (else by the conic
-    solver; not with conic=False: DirectFailure).
+    solver; not with conic=False: DirectFailure). start: solve_x's.
     """
     nodes = np.arange(len(pd.s)) if nodes is None else np.asarray(nodes, dtype=int)
-    x = solve_x(pd, float(eps) ** 2, nodes, deadline)
+    x = solve_x(pd, float(eps) ** 2, nodes, deadline, start=start)
     if x is None:
         if not conic:
             raise DirectFailure('the banded interior-point method did not converge')
@@ -65,11 +67,26 @@ def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True):
     return motion
 
 
-def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None):
-    """x = sd^2 at pd.s[nodes] (ends 0) of the optimum, or None where the method fails
+def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None,
+            start=None):
+    """
+    x = sd^2 at pd.s[nodes] (ends 0) of the optimum, or None where the method fails
     (within max_iter iterations, default MAX_ITERATIONS). extra: None, or the points
     inside the intervals where the limits hold too (direct.inside_rows). info: a dict
-    given the iterations it took."""
+    given the iterations it took. start: a GridMotion of pd's path (the TOPP-RA baseline)
+    to start from, scaled down as the maximum velocity curve is without it.
+
+    From the maximum velocity curve alone the start is scaled down until the torques of
+    its accelerations are inside the limits, which near the ends (at rest, on the grid's
+    shortest intervals) takes a factor of 1e-4 and less; Newton then grows x by at most
+    5/3 an iteration where the time term h / sd dominates the cost (the Newton decrement
+    stays a third of the cost): 100-190 iterations on 7-joint arms' whole grids and 30-70
+    on their seed grids, against 9-35 and 9-33 from the TOPP-RA motion. The fallback
+    answer and the time_factor search's stages start from it; the seeds of multiple
+    shooting do not: from it they are the same optimum to the tolerance, another point
+    of its flat valley (sd^2 up to 1e-3 apart), and from those 3 of the unseen-arm sweep's
+    196 pmp answers were direct's (docs/limitations.md).
+    """
     s = pd.s[nodes]
     h = np.diff(s)
     N = len(h)
@@ -100,6 +117,8 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
             and np.all(Rg > lo)):
         return None          # no strictly feasible start (gravity on a limit), or bad data
     y = np.minimum(curve[1:-1] ** 2, 0.5 * xv)
+    if start is not None:
+        y = np.minimum(np.interp(s, start.s, start.x)[1:-1], y)
     y = np.where(np.isfinite(y) & (y > 0), y, 1e-6)
     A0 = np.ascontiguousarray(-mm / hh + 0.5 * bm)
     A1 = np.ascontiguousarray(mm / hh + 0.5 * bm)
@@ -116,7 +135,7 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
     return np.concatenate([[0.0], y, [0.0]])
 
 
-def solve_within_limits(pd, eps, deadline=None, check_deadline=None):
+def solve_within_limits(pd, eps, deadline=None, check_deadline=None, start=None):
     """
     The direct answer on pd's whole grid with its limits held between the grid points
     too (solve_direct with exact_limits, its rounds: direct.within_limits) by this
@@ -138,11 +157,11 @@ def solve_within_limits(pd, eps, deadline=None, check_deadline=None):
             most = min(most, int((until - time.monotonic()) / (max(pace) * size)))
             if most < min(took):
                 raise DirectFailure('no time left for another check round')
-        info, start = {}, time.monotonic()
-        x = solve_x(pd, eps2, nodes, until, extra, most, info)
+        info, began = {}, time.monotonic()
+        x = solve_x(pd, eps2, nodes, until, extra, most, info, start)
         iterations = info.get('iterations', 0)
         if iterations:
-            pace.append((time.monotonic() - start) / (iterations * size))
+            pace.append((time.monotonic() - began) / (iterations * size))
             took.append(iterations)
         if x is None:
             raise DirectFailure('the banded interior-point method did not converge')
@@ -248,16 +267,25 @@ def _f_derivatives(x, h, A0, A1, gm, eps2, grad, diag, off):
 @njit(cache=True, error_model='numpy')
 def _rows_transposed(rk, R0, R1, wt, wy, wv, out):
     """C^T w for the rows tau - hi <= 0 / lo - tau <= 0 (wt: the weights of the upper
-    rows less those of the lower), -x <= 0 (wy) and x - xv <= 0 (wv)."""
+    rows less those of the lower), -x <= 0 (wy) and x - xv <= 0 (wv). Each interval's
+    rows are summed first, then added (the order of the sums of the seeds' solves
+    before the rows were held flat: their last digits decide some marginal shots)."""
     M = out.shape[0]
     for i in range(M):
         out[i] = wv[i] - wy[i]
-    for i in range(rk.shape[0]):
+    T = rk.shape[0]
+    i = 0
+    while i < T:
         k = rk[i]
+        c0, c1 = 0.0, 0.0
+        while i < T and rk[i] == k:
+            c0 += wt[i] * R0[i]
+            c1 += wt[i] * R1[i]
+            i += 1
         if k > 0:
-            out[k - 1] += wt[i] * R0[i]
+            out[k - 1] += c0
         if k < M:
-            out[k] += wt[i] * R1[i]
+            out[k] += c1
 
 
 @njit(cache=True, error_model='numpy')
@@ -369,15 +397,22 @@ def _ipm(h, A0, A1, gm, rk, R0, R1, Rg, hi, lo, xv, y0, eps2, tol, max_iter):
             wv[i] = lv[i] / sv[i] if fin[i] else 0.0
             diag[i] = dg[i] + wy[i] + wv[i]
         off[:] = og
-        for i in range(T):
+        i = 0
+        while i < T:          # each interval's rows summed first (_rows_transposed)
             k = rk[i]
-            w = wu[i] + wl[i]
+            d00, d11, d01 = 0.0, 0.0, 0.0
+            while i < T and rk[i] == k:
+                w = wu[i] + wl[i]
+                d00 += w * R0[i] * R0[i]
+                d11 += w * R1[i] * R1[i]
+                d01 += w * R0[i] * R1[i]
+                i += 1
             if k > 0:
-                diag[k - 1] += w * R0[i] * R0[i]
+                diag[k - 1] += d00
             if k < N - 1:
-                diag[k] += w * R1[i] * R1[i]
+                diag[k] += d11
             if 0 < k < N - 1:
-                off[k - 1] += w * R0[i] * R1[i]
+                off[k - 1] += d01
         # converged: the duality gap and the Newton decrement of the dual residual (the
         # reduction of f a step would bring) small against f
         if not _ldl(diag, off, piv, low):

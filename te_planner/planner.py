@@ -919,13 +919,21 @@ class Planner:
             # (on the whole grid the banded IPM alone: the conic solver where it fails
             # took 0.2-0.5 s a solve, the Baxter's 4-waypoint walk at f = 1.02)
             def coarse(e):
-                return sum(solve_on_nodes(b.pd_e, e, deadline, k, conic=n is not None).duration
+                return sum(solve_on_nodes(b.pd_e, e, deadline, k, conic=n is not None,
+                                          start=b.topp).duration
                            for b, k in zip(bases, nodes)), None
+            # a coarse stage is a guess: where it fails, the next one starts from the guess
+            # before it; only the whole grid's decides that a factor is beyond the slowest
+            # optimum (the coarse grids' times are off by up to 9 %: on the TALOS arm's
+            # 15-waypoint walk the 30-interval grid's took 1.086 x at every eps, and the
+            # search ran out of plans there for a factor of 1.01 that the path reaches; the
+            # seed grid's refused factors with its own slowest 1.035 x where the path's is
+            # 1.013 x)
             try:
                 x, slope, _, k = _search(coarse, x, slope, factor, t_opt, tol, bold=True)
                 cheap += k
-            except (DirectFailure, _Beyond) as exc:
-                if isinstance(exc, _Beyond) and n != TIME_FACTOR_GRID:
+            except (DirectFailure, PlanningError) as exc:
+                if isinstance(exc, _Beyond) and n is None:
                     raise
 
         gave_up, count = [], [0]     # the eps whose pmp plan was answered by direct; plans
@@ -1011,7 +1019,7 @@ class Planner:
 
         def by_direct(why):
             diag['seed_time'] = problem.seed_time
-            motion = self._direct(pd, eps, deadline, settings, banded=True)
+            motion = self._direct(pd, eps, deadline, settings, banded=True, start=base.topp)
             notes.append(f'{why}; answered by direct ({motion.solver})')
             _direct_diagnostics(diag, motion, notes)
             return motion, 'direct'
@@ -1053,16 +1061,18 @@ class Planner:
         return sol.motion, 'pmp'
 
     @staticmethod
-    def _direct(pd, eps, deadline, settings, banded=False):
+    def _direct(pd, eps, deadline, settings, banded=False, start=None):
         """The direct answer (limits kept between the grid points, checked in rounds while
         SAMPLING_RESERVE_SHARE of the budget is left). banded (pmp's fallback): by the
         banded interior-point method (grid_ipm.solve_within_limits, the same problem and
         rounds, 3-10x faster), by the conic solver where that does not converge; else by
-        the conic solver, the independent reference of method direct."""
+        the conic solver, the independent reference of method direct. start: the banded
+        method's (grid_ipm.solve_x)."""
         rounds = _earlier(deadline, SAMPLING_RESERVE_SHARE * settings.planning_timeout)
         if banded:
             try:
-                motion = solve_within_limits(pd, eps, deadline, check_deadline=rounds)
+                motion = solve_within_limits(pd, eps, deadline, check_deadline=rounds,
+                                             start=start)
                 motion.solver = 'banded interior-point method'
                 return motion
             except DirectFailure:

@@ -136,3 +136,28 @@ def test_where_pmp_fails_in_the_search_its_plans_go_on_by_direct(arm, monkeypatc
         assert len(calls) >= 2 and r.method == 'pmp', (calls, r.message)
         assert 'its plans went on by direct, then by pmp from the eps found' in r.message
         assert calls[1] == pytest.approx(calls[-1], rel=0.2)
+
+
+def test_a_coarse_stage_that_fails_hands_on_to_the_whole_grid():
+    """
+    The TALOS arm's 15-waypoint walk: its 30-interval grid's motions take 1.086 x the
+    time-optimal time at every eps (that grid is 9 % off), so the first stage of the
+    search can find no eps for a factor of 1.01, which the path reaches (direct's slowest
+    motion on the whole grid takes 1.013 x). The search goes on from its guess on the
+    whole grid: f = 1.01 is planned, and f = 1.05 is refused with the slowest factor of
+    the whole grid (not of a coarse one), checked against direct plans at large eps.
+    """
+    from te_planner.planner import TIME_FACTOR_TOLERANCE
+    model = RobotModel.from_urdf_file(example_robot_urdf('talos_data/robots/'
+                                                          'talos_left_arm.urdf'))
+    names = [f'arm_left_{i}_joint' for i in range(2, 8)]
+    w = random_walk_waypoints(model, names, 15, 0)
+    planner = Planner(model)
+    r = planner.plan(names, w, -1.0, 'direct', time_factor=1.01)
+    assert r.success, r.message
+    assert abs(r.motion_time / (1.01 * r.time_optimal_time) - 1) <= TIME_FACTOR_TOLERANCE
+    refused = planner.plan(names, w, -1.0, 'direct', time_factor=1.05)
+    assert not refused.success and 'beyond the slowest optimum' in refused.message
+    said = float(refused.message.split(' the motion takes ')[1].split(' x ')[0])
+    slowest = max(planner.plan(names, w, e, 'direct').motion_time for e in (1.0, 10.0))
+    assert said == pytest.approx(slowest / r.time_optimal_time, abs=2e-3), (said, slowest)

@@ -24,7 +24,8 @@ the coarse solves of a time_factor search, the whole-grid direct solution that s
 starts from where every strategy failed; and pmp's fallback answer where that fails too
 (:func:`solve_within_limits`: the limits held between the grid points as well, by
 direct's check rounds, whose added points are rows on an interval's two unknowns like
-the others: 2-9x faster than the conic solver on the same rounds). ``method: direct``
+the others; from the TOPP-RA motion: 4.5-20x faster than the conic solver on the same
+rounds, bench/fallback.py). ``method: direct``
 keeps the conic solver (Clarabel), the independent reference this method is checked
 against (test/test_grid_ipm.py compares the two). Where this one does not converge, or
 no strictly feasible start exists (a gravity torque on a limit), :func:`solve_on_nodes`

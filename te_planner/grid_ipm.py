@@ -83,7 +83,9 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
     5/3 an iteration where the time term h / sd dominates the cost (the Newton decrement
     stays a third of the cost): 100-190 iterations on 7-joint arms' whole grids and 30-70
     on their seed grids, against 9-35 and 9-33 from the TOPP-RA motion. The fallback
-    answer and the time_factor search's stages start from it; the seeds of multiple
+    answer and the time_factor search's stages start from it, and from the maximum
+    velocity curve where that does not converge (the built-in arm's 150-waypoint walk of
+    seed 2 at eps = 0.03: not in 1,000 iterations from it, 49 from the curve); the seeds of multiple
     shooting do not: from it they are the same optimum to the tolerance, another point
     of its flat valley (sd^2 up to 1e-3 apart), and from those 3 of the unseen-arm sweep's
     196 pmp answers were direct's (docs/limitations.md).
@@ -117,20 +119,25 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
     if not (np.all(np.isfinite(R0)) and np.all(np.isfinite(R1)) and np.all(Rg < hi)
             and np.all(Rg > lo)):
         return None          # no strictly feasible start (gravity on a limit), or bad data
-    y = np.minimum(curve[1:-1] ** 2, 0.5 * xv)
-    if start is not None:
-        y = np.minimum(np.interp(s, start.s, start.x)[1:-1], y)
-    y = np.where(np.isfinite(y) & (y > 0), y, 1e-6)
+    bound = np.minimum(curve[1:-1] ** 2, 0.5 * xv)
+    starts = [bound] if start is None else [
+        np.minimum(np.interp(s, start.s, start.x)[1:-1], bound), bound]
     A0 = np.ascontiguousarray(-mm / hh + 0.5 * bm)
     A1 = np.ascontiguousarray(mm / hh + 0.5 * bm)
     if deadline is not None and time.monotonic() > deadline:
         return None
-    y, status, iterations = _ipm(h, A0, A1, np.ascontiguousarray(gm), rk.astype(np.int64),
-                                 R0, R1, Rg, hi, lo, np.where(np.isfinite(xv), xv, np.inf),
-                                 y, eps2, TOLERANCE,
-                                 MAX_ITERATIONS if max_iter is None else max_iter)
+    used = 0
+    for y in starts:
+        y = np.where(np.isfinite(y) & (y > 0), y, 1e-6)
+        y, status, iterations = _ipm(h, A0, A1, np.ascontiguousarray(gm), rk.astype(np.int64),
+                                     R0, R1, Rg, hi, lo, np.where(np.isfinite(xv), xv, np.inf),
+                                     y, eps2, TOLERANCE,
+                                     MAX_ITERATIONS if max_iter is None else max_iter)
+        used += iterations
+        if status == 0:
+            break
     if info is not None:
-        info['iterations'] = iterations
+        info['iterations'] = used
     if status != 0:
         return None
     return np.concatenate([[0.0], y, [0.0]])

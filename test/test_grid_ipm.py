@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from te_planner import grid_ipm
+from te_planner.baseline import solve_time_optimal
 from te_planner.direct import AT_NODES, DirectFailure, solve_direct
 from te_planner.examples import panda_sine_waypoints, random_walk_waypoints
 from te_planner.model import RobotModel, example_robot_urdf
@@ -110,27 +111,31 @@ def test_where_it_does_not_converge_the_conic_solver_answers(arm, monkeypatch):
                                   solve_direct(pd, 0.1, nodes=nodes).x)
 
 
-@pytest.mark.parametrize('case', ['panda 1e-4', 'panda 1e-5', 'arm walk'])
+@pytest.mark.parametrize('case', ['panda 1e-4', 'panda 1e-5', 'arm walk', 'arm walk 150'])
 def test_within_limits_against_the_conic_solver(panda, arm, case):
     """
-    solve_within_limits (pmp's fallback answer) against solve_direct with exact_limits
-    (method direct's): the same problem and check rounds, so the same motion to the
-    solvers' tolerances, and it keeps the limits inside every interval (checked here at
-    CHECK_POINTS, independently of the rounds' own record). The cases need 2-3 check
-    rounds (a Panda walk near the time optimum; the built-in arm's walk refined at its
-    sharp turns).
+    solve_within_limits (pmp's fallback answer, from the TOPP-RA motion as the planner
+    starts it) against solve_direct with exact_limits (method direct's): the same problem
+    and check rounds, so the same motion to the solvers' tolerances, and it keeps the
+    limits inside every interval (checked here at CHECK_POINTS, independently of the
+    rounds' own record). The cases need 1-3 check rounds (a Panda walk near the time
+    optimum; the built-in arm's walks refined at their sharp turns). On the 150-waypoint
+    walk the method does not converge from the TOPP-RA motion and does from the maximum
+    velocity curve.
     """
     if case.startswith('panda'):
         names = panda.joint_names[:7]
         model, w, eps = (panda.subset(names), random_walk_waypoints(panda, names, 40, 1),
                          float(case.split()[1]) ** 0.5)
     else:
+        k, seed = (150, 2) if case.endswith('150') else (200, 3)
         model, eps = arm, 0.03
-        w = np.cumsum(np.random.default_rng(3).uniform(-0.05, 0.05, (200, 2)), axis=0)
+        w = np.cumsum(np.random.default_rng(seed).uniform(-0.05, 0.05, (k, 2)), axis=0)
     path = JointPath(w)
     pd = compute_path_dynamics(model, path, path.grid(1000))
+    topp = solve_time_optimal(path, pd)
     ref = solve_direct(pd, eps, exact_limits=True)
-    m = grid_ipm.solve_within_limits(pd, eps)
+    m = grid_ipm.solve_within_limits(pd, eps, start=topp)
     assert m.check_rounds >= 1 and ref.check_rounds >= 1, (m.check_rounds, ref.check_rounds)
     # the rounds' rows alone keep the limits (rows wrong inside the intervals leave the
     # last round beyond one, and the motion slowed uniformly to keep it)

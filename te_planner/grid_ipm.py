@@ -127,7 +127,7 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
     if deadline is not None and time.monotonic() > deadline:
         return None
     used = 0
-    for y in starts:
+    for k, y in enumerate(starts):
         y = np.where(np.isfinite(y) & (y > 0), y, 1e-6)
         y, status, iterations = _ipm(h, A0, A1, np.ascontiguousarray(gm), rk.astype(np.int64),
                                      R0, R1, Rg, hi, lo, np.where(np.isfinite(xv), xv, np.inf),
@@ -137,7 +137,8 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
         if status == 0:
             break
     if info is not None:
-        info['iterations'] = used
+        # all iterations, those of the answer, and whether it came from start
+        info.update(iterations=used, answer=iterations, from_start=start is not None and k == 0)
     if status != 0:
         return None
     return np.concatenate([[0.0], y, [0.0]])
@@ -156,7 +157,7 @@ def solve_within_limits(pd, eps, deadline=None, check_deadline=None, start=None)
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s))
     check_deadline = deadline if check_deadline is None else check_deadline
-    pace, took = [], []
+    pace, took, begin = [], [], [start]
 
     def solve(extra, until):
         size = len(nodes) + len(extra[0])
@@ -166,11 +167,13 @@ def solve_within_limits(pd, eps, deadline=None, check_deadline=None, start=None)
             if most < min(took):
                 raise DirectFailure('no time left for another check round')
         info, began = {}, time.monotonic()
-        x = solve_x(pd, eps2, nodes, until, extra, most, info, start)
-        iterations = info.get('iterations', 0)
-        if iterations:
-            pace.append((time.monotonic() - began) / (iterations * size))
-            took.append(iterations)
+        x = solve_x(pd, eps2, nodes, until, extra, most, info, begin[0])
+        if info.get('iterations'):
+            pace.append((time.monotonic() - began) / (info['iterations'] * size))
+        if x is not None:
+            took.append(info['answer'])
+            if not info['from_start']:
+                begin[0] = None    # the next rounds from the curve too
         if x is None:
             raise DirectFailure('the banded interior-point method did not converge')
         motion = GridMotion(pd.s, x)

@@ -1065,7 +1065,7 @@ class Planner:
         """The direct answer (limits kept between the grid points, checked in rounds while
         SAMPLING_RESERVE_SHARE of the budget is left). banded (pmp's fallback): by the
         banded interior-point method (grid_ipm.solve_within_limits, the same problem and
-        rounds, 3-10x faster), by the conic solver where that does not converge; else by
+        rounds, 4.5-20x faster), by the conic solver where that does not converge; else by
         the conic solver, the independent reference of method direct. start: the banded
         method's (grid_ipm.solve_x)."""
         rounds = _earlier(deadline, SAMPLING_RESERVE_SHARE * settings.planning_timeout)

@@ -237,7 +237,7 @@ def end_torque_rows(pd, nodes):
     return R0, R1, Rg, np.tile(sc * pd.tau_hi, 2), np.tile(sc * pd.tau_lo, 2)
 
 
-def inside_rows(pd, nodes, extra, x_torque):
+def inside_rows(pd, nodes, extra, x_torque, eighths=True):
     """
     The limits inside the intervals of the grid pd.s[nodes] as rows on x_k, x_k+1 (sd^2 at
     interval k's ends): at theta = sigma / h, x = (1 - theta) x_k + theta x_k+1 with the
@@ -248,7 +248,7 @@ def inside_rows(pd, nodes, extra, x_torque):
     (P,); on: the rows' intervals): torque rows scaled by the joint's largest |limit|, lo
     <= R0 x_k + R1 x_k+1 + Rg <= hi; speed rows x / x_vel <= 1 (lo = -inf), only where
     they can bind (x_vel below 4 x_torque, the torque-limited x (N + 1,) at the nodes: at
-    its smaller end).
+    its smaller end). Without eighths, those of the points extra alone.
     """
     s = pd.s[nodes]
     h = np.diff(s)
@@ -270,7 +270,8 @@ def inside_rows(pd, nodes, extra, x_torque):
         if sel.size:
             groups.append((on[sel], ((1.0 - theta) / xv)[sel], (theta / xv)[sel],
                            np.zeros(sel.size), np.ones(sel.size), np.full(sel.size, -np.inf)))
-    limits_at(np.repeat(np.arange(N), EIGHTHS.size), np.tile(EIGHTHS, N), False)
+    if eighths:
+        limits_at(np.repeat(np.arange(N), EIGHTHS.size), np.tile(EIGHTHS, N), False)
     if extra[0].size:
         limits_at(np.asarray(extra[0], dtype=int), np.asarray(extra[1], float), True)
     return groups

@@ -69,13 +69,16 @@ def solve_on_nodes(pd, eps, deadline=None, nodes=None, conic=True, start=None):
 
 
 def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None,
-            start=None):
+            start=None, memo=None):
     """
     x = sd^2 at pd.s[nodes] (ends 0) of the optimum, or None where the method fails
     (within max_iter iterations, default MAX_ITERATIONS). extra: None, or the points
     inside the intervals where the limits hold too (direct.inside_rows). info: a dict
     given the iterations it took. start: a GridMotion of pd's path (the TOPP-RA baseline)
-    to start from, scaled down as the maximum velocity curve is without it.
+    to start from, scaled down as the maximum velocity curve is without it. memo: a dict
+    the caller keeps over solves of the same pd and nodes (the check rounds): what does
+    not depend on extra or eps2 is computed once (the maximum velocity curves and the speed
+    rows at the eighths took a fifth of the rounds' time on the 999-waypoint walk).
 
     From the maximum velocity curve alone the start is scaled down until the torques of
     its accelerations are inside the limits, which near the ends (at rest, on the grid's
@@ -85,34 +88,39 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
     on their seed grids, against 9-35 and 9-33 from the TOPP-RA motion. The fallback
     answer and the time_factor search's stages start from it, and from the maximum
     velocity curve where that does not converge (the built-in arm's 150-waypoint walk of
-    seed 2 at eps = 0.03: not in 1,000 iterations from it, 49 from the curve); the seeds of multiple
-    shooting do not: from it they are the same optimum to the tolerance, another point
-    of its flat valley (sd^2 up to 1e-3 apart), and from those 3 of the unseen-arm sweep's
-    196 pmp answers were direct's (docs/limitations.md).
+    seed 2 at eps = 0.03: not in 1,000 iterations from it, 49 from the curve); the seeds
+    of multiple shooting do not: from it they are the same optimum to the tolerance,
+    another point of its flat valley (sd^2 up to 1e-3 apart), and from those 3 of the
+    unseen-arm sweep's 196 pmp answers were direct's (docs/limitations.md).
     """
     s = pd.s[nodes]
     h = np.diff(s)
     N = len(h)
     if N < 2:
         return None
+    memo = {} if memo is None else memo
+    if 'rows' not in memo:
+        # the torque rows at both ends of every interval, direct's (scaled to O(1): the
+        # barrier does not care; the tolerances do), flat: row j of interval k at k r + j
+        R0, R1, Rg, hi, lo = end_torque_rows(pd, nodes)
+        r = Rg.shape[1]
+        memo['rows'] = [(np.repeat(np.arange(N), r), R0.ravel(), R1.ravel(), Rg.ravel(),
+                         np.tile(hi, N), np.tile(lo, N))]
+        memo['midpoints'] = pd.evaluate(0.5 * (s[:-1] + s[1:]))
+        memo['xv'] = pd.x_max_velocity()[nodes][1:-1].astype(float)
+        # a strictly feasible start: the maximum velocity curve scaled down (x -> c x
+        # moves the torques to c tau + (1 - c) g, inside the limits for c small enough)
+        memo['curve'] = pd.max_velocity_curve(iterations=16, nodes=nodes)
+    rows, (mm, bm, gm), xv, curve = (memo[k] for k in ('rows', 'midpoints', 'xv', 'curve'))
     hh = (2.0 * h)[:, None]
-    mm, bm, gm = pd.evaluate(0.5 * (s[:-1] + s[1:]))
-    # the torque rows at both ends of every interval, direct's (scaled to O(1): the barrier
-    # does not care; the tolerances do), flat: row j of interval k at k r + j
-    R0, R1, Rg, hi, lo = end_torque_rows(pd, nodes)
-    r = Rg.shape[1]
-    rows = [(np.repeat(np.arange(N), r), R0.ravel(), R1.ravel(), Rg.ravel(),
-             np.tile(hi, N), np.tile(lo, N))]
-    xv = pd.x_max_velocity()[nodes][1:-1].astype(float)
-    # a strictly feasible start: the maximum velocity curve scaled down (x -> c x moves the
-    # torques to c tau + (1 - c) g, inside the limits for c small enough)
-    curve = pd.max_velocity_curve(iterations=16, nodes=nodes)
     if extra is not None:
-        x_torque = pd.max_velocity_curve(iterations=16, velocity_limits=False,
-                                         nodes=nodes) ** 2
-        # a speed row's lower bound, -inf, as -1 (its value x / x_vel is >= 0)
-        rows += [(on, c0, c1, g, up, np.maximum(low, -1.0))
-                 for on, c0, c1, g, up, low in inside_rows(pd, nodes, extra, x_torque)]
+        if 'x_torque' not in memo:
+            memo['x_torque'] = pd.max_velocity_curve(iterations=16, velocity_limits=False,
+                                                     nodes=nodes) ** 2
+            memo['eighths'] = _speed_rows(inside_rows(pd, nodes, (extra[0][:0], extra[1][:0]),
+                                                      memo['x_torque']))
+        rows = rows + memo['eighths'] + _speed_rows(
+            inside_rows(pd, nodes, extra, memo['x_torque'], eighths=False))
     rk, R0, R1, Rg, hi, lo = (np.concatenate(c) for c in zip(*rows))
     order = np.argsort(rk, kind='stable')
     rk, R0, R1, Rg, hi, lo = (np.ascontiguousarray(c[order]) for c in (rk, R0, R1, Rg, hi, lo))
@@ -144,6 +152,12 @@ def solve_x(pd, eps2, nodes, deadline=None, extra=None, max_iter=None, info=None
     return np.concatenate([[0.0], y, [0.0]])
 
 
+def _speed_rows(groups):
+    """direct.inside_rows' groups with a speed row's lower bound, -inf, as -1 (its value
+    x / x_vel is >= 0; the barrier needs a finite one)."""
+    return [(on, c0, c1, g, up, np.maximum(low, -1.0)) for on, c0, c1, g, up, low in groups]
+
+
 def solve_within_limits(pd, eps, deadline=None, check_deadline=None, start=None):
     """
     The direct answer on pd's whole grid with its limits held between the grid points
@@ -157,7 +171,7 @@ def solve_within_limits(pd, eps, deadline=None, check_deadline=None, start=None)
     eps2 = float(eps) ** 2
     nodes = np.arange(len(pd.s))
     check_deadline = deadline if check_deadline is None else check_deadline
-    pace, took, begin = [], [], [start]
+    pace, took, begin, memo = [], [], [start], {}
 
     def solve(extra, until):
         size = len(nodes) + len(extra[0])
@@ -167,7 +181,7 @@ def solve_within_limits(pd, eps, deadline=None, check_deadline=None, start=None)
             if most < min(took):
                 raise DirectFailure('no time left for another check round')
         info, began = {}, time.monotonic()
-        x = solve_x(pd, eps2, nodes, until, extra, most, info, begin[0])
+        x = solve_x(pd, eps2, nodes, until, extra, most, info, begin[0], memo)
         if info.get('iterations'):
             pace.append((time.monotonic() - began) / (info['iterations'] * size))
         if x is not None:
